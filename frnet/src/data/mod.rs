@@ -1,0 +1,6 @@
+//! Dataset I/O: the four benchmarks of the FRNet paper and their label maps.
+
+mod error;
+pub mod io;
+
+pub use error::{DataError, DataResult};

@@ -1,0 +1,16 @@
+//! # frnet
+//!
+//! FRNet (Frustum-Range Networks, Xu et al.) for LiDAR semantic segmentation in Rust.
+//!
+//! - [`data`]: dataset I/O for SemanticKITTI, ScribbleKITTI, SemanticPOSS and nuScenes-lidarseg,
+//!   their label maps, and prediction writers in each benchmark's raw ids.
+//! - [`synth`]: the embedded synthetic LiDAR benchmark, a ray-cast spinning-LiDAR simulator that
+//!   writes SemanticKITTI-layout sequences, so every experiment runs with nothing downloaded.
+//!
+//! The shared point-cloud types and the frustum projection live in the framework-free
+//! [`mixing`] crate and are re-exported here.
+
+pub mod data;
+pub mod synth;
+
+pub use mixing::{FrustumGrid, Scan, SensorProfile};

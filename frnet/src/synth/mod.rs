@@ -1,0 +1,1 @@
+//! The embedded synthetic LiDAR benchmark (see issue "Workspace, LiDAR data layer ...").

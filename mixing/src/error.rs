@@ -1,0 +1,17 @@
+//! Typed errors with one-line messages that name the offending value.
+
+/// Errors of the `mixing` crate.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum Error {
+    /// Per-point arrays of a scan disagree in length.
+    #[error("{what} has {got} entries for {points} points")]
+    LengthMismatch { what: &'static str, got: usize, points: usize },
+    /// A point has a NaN or infinite coordinate or intensity.
+    #[error("point {index} has a non-finite value ({value}) in channel {channel}")]
+    NonFinite { index: usize, channel: &'static str, value: f32 },
+    /// A configuration value is out of its valid range.
+    #[error("invalid {key} = {value}: {reason}")]
+    Invalid { key: &'static str, value: String, reason: &'static str },
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,32 @@
+//! # mixing
+//!
+//! The framework-free half of the FRNet toolkit: the point-cloud types every crate shares
+//! ([`Scan`], [`SensorProfile`]), the frustum / range projection of the FRNet paper's eq. (1)
+//! ([`FrustumGrid`], [`RangeImage`]), and — as they land — the paper's augmentations
+//! (FrustumMix, RangeInterpolation) and their peers (LaserMix, PolarMix, InstanceCopy).
+//!
+//! It depends on nothing heavier than `rand` and `serde`, so any Rust trainer can import it.
+//!
+//! ```
+//! use mixing::{FrustumGrid, Scan, SensorProfile};
+//!
+//! // Two points: one straight ahead on the horizon, one behind and below.
+//! let scan = Scan::from_xyzi(vec![[10.0, 0.0, 0.0, 0.5], [-5.0, 0.0, -1.0, 0.2]]);
+//! let grid = FrustumGrid::new(&SensorProfile::kitti64(), 64, 512).unwrap();
+//! let cells = grid.project_scan(&scan);
+//! assert_eq!(cells[0].col, 256); // +x is the image centre
+//! let stats = grid.stats(&cells);
+//! assert_eq!(stats.cells_occupied, 2);
+//! ```
+
+mod error;
+mod projection;
+mod range_image;
+mod scan;
+mod sensor;
+
+pub use error::{Error, Result};
+pub use projection::{Cell, FrustumGrid, FrustumStats};
+pub use range_image::RangeImage;
+pub use scan::Scan;
+pub use sensor::SensorProfile;

@@ -1,0 +1,208 @@
+//! The one point-cloud type every crate shares.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// One LiDAR sweep: points with their optional per-point labels.
+///
+/// Per-point arrays are parallel to `xyzi`: entry `i` of `semantic`, `instance` and row `i` of
+/// `extra` belong to point `i`. Every operation that reorders or selects points does so on all
+/// of them together ([`Scan::select`], [`Scan::append`]), so labels always travel with points.
+///
+/// Label space is the loader's choice and is documented where a scan is made: dataset loaders
+/// return raw ids (SemanticKITTI's 0..259); `frnet::data::LabelMap` maps them to training ids.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Scan {
+    /// x, y, z in metres (sensor frame) and intensity / remission, one row per point.
+    pub xyzi: Vec<[f32; 4]>,
+    /// Names of extra per-point channels (e.g. `ring` for nuScenes), possibly empty.
+    pub extra_names: Vec<String>,
+    /// Extra channels, row-major: `extra[i * extra_names.len() + c]`.
+    pub extra: Vec<f32>,
+    /// Per-point semantic class id.
+    pub semantic: Option<Vec<u32>>,
+    /// Per-point instance id (0 = no instance, as in SemanticKITTI).
+    pub instance: Option<Vec<u32>>,
+}
+
+impl Scan {
+    /// A scan of bare points without labels or extra channels.
+    pub fn from_xyzi(xyzi: Vec<[f32; 4]>) -> Self {
+        Self { xyzi, ..Default::default() }
+    }
+
+    /// Attaches semantic labels (and optionally instance ids), checking their lengths.
+    pub fn with_labels(mut self, semantic: Vec<u32>, instance: Option<Vec<u32>>) -> Result<Self> {
+        self.semantic = Some(semantic);
+        self.instance = instance;
+        self.check_lengths()?;
+        Ok(self)
+    }
+
+    pub fn len(&self) -> usize {
+        self.xyzi.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.xyzi.is_empty()
+    }
+
+    /// Number of extra channels per point.
+    pub fn extra_dim(&self) -> usize {
+        self.extra_names.len()
+    }
+
+    /// Euclidean distance of point `i` from the sensor.
+    pub fn range(&self, i: usize) -> f32 {
+        let [x, y, z, _] = self.xyzi[i];
+        (x * x + y * y + z * z).sqrt()
+    }
+
+    /// The extra channels of point `i`.
+    pub fn extra_row(&self, i: usize) -> &[f32] {
+        let d = self.extra_dim();
+        &self.extra[i * d..(i + 1) * d]
+    }
+
+    /// Checks that every per-point array has one entry per point.
+    pub fn check_lengths(&self) -> Result<()> {
+        let n = self.len();
+        let d = self.extra_dim();
+        if self.extra.len() != n * d {
+            return Err(Error::LengthMismatch {
+                what: "extra channels",
+                got: self.extra.len(),
+                points: n * d,
+            });
+        }
+        if let Some(s) = &self.semantic {
+            if s.len() != n {
+                return Err(Error::LengthMismatch { what: "semantic labels", got: s.len(), points: n });
+            }
+        }
+        if let Some(s) = &self.instance {
+            if s.len() != n {
+                return Err(Error::LengthMismatch { what: "instance ids", got: s.len(), points: n });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks lengths and that every coordinate, intensity and extra value is finite.
+    ///
+    /// Loaders reject scans with NaN/Inf rather than dropping points: a prediction file must
+    /// hold one label per input point, so silently removing points would misalign it.
+    pub fn validate(&self) -> Result<()> {
+        self.check_lengths()?;
+        const NAMES: [&str; 4] = ["x", "y", "z", "intensity"];
+        for (index, p) in self.xyzi.iter().enumerate() {
+            for (c, &value) in p.iter().enumerate() {
+                if !value.is_finite() {
+                    return Err(Error::NonFinite { index, channel: NAMES[c], value });
+                }
+            }
+        }
+        let d = self.extra_dim().max(1);
+        if let Some(k) = self.extra.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { index: k / d, channel: "extra", value: self.extra[k] });
+        }
+        Ok(())
+    }
+
+    /// A new scan holding the points at `indices`, in that order, with all their attributes.
+    ///
+    /// # Panics
+    /// If an index is out of bounds (indices are produced by this crate's own operations).
+    pub fn select(&self, indices: &[usize]) -> Scan {
+        let d = self.extra_dim();
+        let mut extra = Vec::with_capacity(indices.len() * d);
+        for &i in indices {
+            extra.extend_from_slice(&self.extra[i * d..(i + 1) * d]);
+        }
+        Scan {
+            xyzi: indices.iter().map(|&i| self.xyzi[i]).collect(),
+            extra_names: self.extra_names.clone(),
+            extra,
+            semantic: self.semantic.as_ref().map(|s| indices.iter().map(|&i| s[i]).collect()),
+            instance: self.instance.as_ref().map(|s| indices.iter().map(|&i| s[i]).collect()),
+        }
+    }
+
+    /// Appends `other`'s points after this scan's points.
+    ///
+    /// Both scans must have the same extra channels. A label array present on only one side is
+    /// filled with 0 (SemanticKITTI's "unlabeled" / "no instance") for the other side's points.
+    pub fn append(&mut self, other: &Scan) -> Result<()> {
+        if self.extra_names != other.extra_names {
+            return Err(Error::Invalid {
+                key: "extra_names",
+                value: format!("{:?} vs {:?}", self.extra_names, other.extra_names),
+                reason: "scans with different extra channels cannot be joined",
+            });
+        }
+        let (n, m) = (self.len(), other.len());
+        fn join(a: &mut Option<Vec<u32>>, b: &Option<Vec<u32>>, n: usize, m: usize) {
+            match (a.as_mut(), b) {
+                (None, None) => {}
+                (Some(a), Some(b)) => a.extend_from_slice(b),
+                (Some(a), None) => a.extend(std::iter::repeat_n(0, m)),
+                (None, Some(b)) => {
+                    let mut v = vec![0; n];
+                    v.extend_from_slice(b);
+                    *a = Some(v);
+                }
+            }
+        }
+        join(&mut self.semantic, &other.semantic, n, m);
+        join(&mut self.instance, &other.instance, n, m);
+        self.xyzi.extend_from_slice(&other.xyzi);
+        self.extra.extend_from_slice(&other.extra);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scan3() -> Scan {
+        let mut s = Scan::from_xyzi(vec![[1.0, 0.0, 0.0, 0.1], [0.0, 2.0, 0.0, 0.2], [0.0, 0.0, 3.0, 0.3]])
+            .with_labels(vec![10, 40, 50], Some(vec![1, 0, 0]))
+            .unwrap();
+        s.extra_names = vec!["ring".into()];
+        s.extra = vec![5.0, 6.0, 7.0];
+        s
+    }
+
+    #[test]
+    fn select_keeps_labels_with_points() {
+        let s = scan3().select(&[2, 0]);
+        assert_eq!(s.xyzi[0], [0.0, 0.0, 3.0, 0.3]);
+        assert_eq!(s.semantic.unwrap(), vec![50, 10]);
+        assert_eq!(s.instance.unwrap(), vec![0, 1]);
+        assert_eq!(s.extra, vec![7.0, 5.0]);
+    }
+
+    #[test]
+    fn append_fills_missing_labels_with_zero() {
+        let mut a = scan3();
+        let mut b = scan3();
+        b.semantic = None;
+        a.append(&b).unwrap();
+        assert_eq!(a.len(), 6);
+        assert_eq!(a.semantic.as_ref().unwrap()[3..], [0, 0, 0]);
+        assert_eq!(a.instance.as_ref().unwrap()[3..], [1, 0, 0]);
+        a.validate().unwrap();
+    }
+
+    #[test]
+    fn validate_rejects_nan_and_bad_lengths() {
+        let mut s = scan3();
+        s.xyzi[1][2] = f32::NAN;
+        let e = s.validate().unwrap_err();
+        assert!(matches!(e, Error::NonFinite { index: 1, channel: "z", .. }), "{e}");
+        let e = Scan::from_xyzi(vec![[0.0; 4]; 3]).with_labels(vec![1, 2], None).unwrap_err();
+        assert_eq!(e.to_string(), "semantic labels has 2 entries for 3 points");
+    }
+}

@@ -1,0 +1,75 @@
+//! The sensor description shared by projection, mixing and the simulator.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// A spinning multi-beam LiDAR's vertical field of view and beam count.
+///
+/// Angles are in degrees, `fov_up` above the horizon (positive for KITTI's +3°) and `fov_down`
+/// below it (negative, −25° for KITTI). The projection uses |up| + |down| as the paper does.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorProfile {
+    pub fov_up_deg: f32,
+    pub fov_down_deg: f32,
+    pub beams: usize,
+}
+
+impl SensorProfile {
+    /// Velodyne HDL-64E as configured by RangeNet++ and FRNet for SemanticKITTI (+3° / −25°).
+    pub fn kitti64() -> Self {
+        Self { fov_up_deg: 3.0, fov_down_deg: -25.0, beams: 64 }
+    }
+
+    /// nuScenes' 32-beam Velodyne HDL-32E as configured by FRNet (+10° / −30°).
+    pub fn nuscenes32() -> Self {
+        Self { fov_up_deg: 10.0, fov_down_deg: -30.0, beams: 32 }
+    }
+
+    /// SemanticPOSS' 40-beam Hesai Pandora (+7° / −16°).
+    pub fn poss40() -> Self {
+        Self { fov_up_deg: 7.0, fov_down_deg: -16.0, beams: 40 }
+    }
+
+    /// A profile by its name as used on the command line and in TOML files.
+    pub fn by_name(name: &str) -> Option<Self> {
+        match name {
+            "kitti64" | "semantickitti" | "kitti" | "scribblekitti" => Some(Self::kitti64()),
+            "nuscenes32" | "nuscenes" => Some(Self::nuscenes32()),
+            "poss40" | "semanticposs" | "poss" => Some(Self::poss40()),
+            _ => None,
+        }
+    }
+
+    /// Total vertical field of view in radians, |up| + |down| (paper eq. (1)).
+    pub fn fov_rad(&self) -> f32 {
+        (self.fov_up_deg.abs() + self.fov_down_deg.abs()).to_radians()
+    }
+
+    /// Checks that the field of view is positive and finite and that there is at least one beam.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.fov_up_deg.is_finite() && self.fov_down_deg.is_finite()) {
+            return Err(Error::Invalid {
+                key: "fov",
+                value: format!("{}/{}", self.fov_up_deg, self.fov_down_deg),
+                reason: "field of view must be finite",
+            });
+        }
+        if self.fov_rad() <= 0.0 {
+            return Err(Error::Invalid {
+                key: "fov",
+                value: format!("{}/{}", self.fov_up_deg, self.fov_down_deg),
+                reason: "vertical field of view must be wider than 0 degrees",
+            });
+        }
+        if self.beams == 0 {
+            return Err(Error::Invalid {
+                key: "beams",
+                value: "0".into(),
+                reason: "a sensor needs at least one beam",
+            });
+        }
+        Ok(())
+    }
+}
