@@ -2,5 +2,6 @@
 
 mod error;
 pub mod io;
+pub mod kitti;
 
 pub use error::{DataError, DataResult};
