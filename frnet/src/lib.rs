@@ -4,6 +4,7 @@
 //!
 //! - [`data`]: dataset I/O for SemanticKITTI, ScribbleKITTI, SemanticPOSS and nuScenes-lidarseg,
 //!   their label maps, and prediction writers in each benchmark's raw ids.
+//! - [`summary`]: the per-scan figures `experiments inspect` prints.
 //! - [`synth`]: the embedded synthetic LiDAR benchmark, a ray-cast spinning-LiDAR simulator that
 //!   writes SemanticKITTI-layout sequences, so every experiment runs with nothing downloaded.
 //!
@@ -11,6 +12,7 @@
 //! [`mixing`] crate and are re-exported here.
 
 pub mod data;
+pub mod summary;
 pub mod synth;
 
 pub use mixing::{FrustumGrid, Scan, SensorProfile};

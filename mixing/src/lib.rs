@@ -30,3 +30,8 @@ pub use projection::{Cell, FrustumGrid, FrustumStats};
 pub use range_image::RangeImage;
 pub use scan::Scan;
 pub use sensor::SensorProfile;
+
+/// The README's example runs as a doc test, so it cannot go stale.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -24,6 +24,9 @@ pub fn read_points(path: &Path) -> DataResult<Scan> {
 /// `points` is the point count of the matching `.bin`; a different label count is an error.
 pub fn read_labels(path: &Path, points: usize) -> DataResult<(Vec<u32>, Vec<u32>)> {
     let raw = io::read_u32s(path)?;
+    if raw.is_empty() && points > 0 {
+        return Err(DataError::format(path, format!("empty file (0 bytes), expected {points} labels")));
+    }
     if raw.len() != points {
         return Err(DataError::format(path, format!("{} labels for {} points", raw.len(), points)));
     }
