@@ -1,0 +1,67 @@
+//! `experiments synth`: write the synthetic LiDAR benchmark in the SemanticKITTI layout.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{anyhow, Context, Result};
+use frnet::synth::{write_dataset, Profile, SynthConfig};
+
+use super::require_positive;
+use crate::progress;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Sensor profile: kitti64 (HDL-64E, +3/-25 deg), nuscenes32 (+10/-30), poss40 (+7/-16).
+    #[arg(long, default_value = "kitti64")]
+    profile: String,
+    /// Output folder; `sequences/SS/{velodyne,labels}` and `synth.toml` are written inside.
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of sequences (each is its own procedurally generated street).
+    #[arg(long, default_value_t = 1)]
+    sequences: usize,
+    /// Scans per sequence; the sensor drives about 1 m between scans.
+    #[arg(long, default_value_t = 10)]
+    scans_per_sequence: usize,
+    /// Seed of the scenes and the sensor noise: same seed, same bytes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write ScribbleKITTI-style `scribbles/` labels (about 8 % of points labelled).
+    #[arg(long)]
+    scribble: bool,
+    /// Number of the first sequence folder (00 by default).
+    #[arg(long, default_value_t = 0)]
+    first_sequence: usize,
+}
+
+pub fn run(args: Args, quiet: bool) -> Result<()> {
+    let profile = Profile::from_name(&args.profile).ok_or_else(|| {
+        anyhow!("unknown --profile '{}': expected kitti64, nuscenes32 or poss40", args.profile)
+    })?;
+    require_positive("--sequences", args.sequences)?;
+    require_positive("--scans-per-sequence", args.scans_per_sequence)?;
+    let cfg = SynthConfig {
+        profile,
+        sequences: args.sequences,
+        scans_per_sequence: args.scans_per_sequence,
+        seed: args.seed,
+        scribble: args.scribble,
+        first_sequence: args.first_sequence,
+    };
+    let total = (args.sequences * args.scans_per_sequence) as u64;
+    let bar = progress::bar(total, "synth", quiet);
+    let start = Instant::now();
+    let info = write_dataset(&cfg, &args.out, &mut |done, _| bar.set_position(done as u64))
+        .with_context(|| format!("writing the synthetic benchmark to {}", args.out.display()))?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "wrote {total} {} scans to {} in {secs:.1} s ({:.0} ms per scan); sensor and class map in {}",
+        profile.name(),
+        args.out.display(),
+        1000.0 * secs / total as f64,
+        args.out.join("synth.toml").display()
+    );
+    let _ = info;
+    Ok(())
+}
