@@ -16,3 +16,8 @@ pub mod summary;
 pub mod synth;
 
 pub use mixing::{FrustumGrid, Scan, SensorProfile};
+
+/// The README's example runs as a doc test, so it cannot go stale.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

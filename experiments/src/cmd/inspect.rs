@@ -69,11 +69,18 @@ pub fn run(args: Args) -> Result<()> {
     };
     let (h, w) = args.grid.map(|g| (g.height, g.width)).unwrap_or_else(|| kind.default_grid());
     let grid = FrustumGrid::new(&sensor, h, w).context("--grid / --fov-up / --fov-down")?;
-    let summary = summarize(&scan, &grid);
+    let report = Report {
+        scan: &args.scan,
+        labels: labels.as_deref(),
+        kind,
+        sensor,
+        grid,
+        summary: summarize(&scan, &grid),
+    };
     if args.json {
-        println!("{}", to_json(&args.scan, labels.as_deref(), kind, &sensor, &grid, &summary));
+        println!("{}", report.to_json());
     } else {
-        print_text(&args.scan, labels.as_deref(), kind, &sensor, &grid, &summary);
+        report.print_text();
     }
     Ok(())
 }
@@ -91,82 +98,83 @@ fn sibling_labels(kind: DatasetKind, scan: &Path) -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
-fn to_json(
-    scan: &Path,
-    labels: Option<&Path>,
+/// What `inspect` found, ready to print as text or JSON.
+struct Report<'a> {
+    scan: &'a Path,
+    labels: Option<&'a Path>,
     kind: DatasetKind,
-    sensor: &SensorProfile,
-    grid: &FrustumGrid,
-    s: &ScanSummary,
-) -> serde_json::Value {
-    let hist: serde_json::Map<String, serde_json::Value> =
-        s.class_histogram.iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
-    let f = &s.frustum;
-    json!({
-        "scan": scan.display().to_string(),
-        "labels": labels.map(|p| p.display().to_string()),
-        "format": kind.name(),
-        "grid": [grid.height, grid.width],
-        "fov_up_deg": sensor.fov_up_deg,
-        "fov_down_deg": sensor.fov_down_deg,
-        "points": s.points,
-        "bounds_min": s.bounds_min,
-        "bounds_max": s.bounds_max,
-        "cells_occupied": f.cells_occupied,
-        "empty_fraction": f.empty_fraction,
-        "max_points_per_cell": f.max_points_per_cell,
-        "mean_points_per_cell": f.mean_points_per_cell,
-        "points_lost_range_image": f.points_lost_range_image,
-        "class_histogram": hist,
-        "instances": s.instances,
-    })
+    sensor: SensorProfile,
+    grid: FrustumGrid,
+    summary: ScanSummary,
 }
 
-fn print_text(
-    scan: &Path,
-    labels: Option<&Path>,
-    kind: DatasetKind,
-    sensor: &SensorProfile,
-    grid: &FrustumGrid,
-    s: &ScanSummary,
-) {
-    println!("scan      {} ({})", scan.display(), kind.name());
-    println!("labels    {}", labels.map_or("none".into(), |p| p.display().to_string()));
-    println!("points    {}", s.points);
-    if let (Some(lo), Some(hi)) = (s.bounds_min, s.bounds_max) {
-        let names = ["x", "y", "z", "intensity"];
-        let b: Vec<String> = (0..4).map(|k| format!("{} [{:.2}, {:.2}]", names[k], lo[k], hi[k])).collect();
-        println!("bounds    {}", b.join("  "));
+impl Report<'_> {
+    fn to_json(&self) -> serde_json::Value {
+        let Report { scan, labels, kind, sensor, grid, summary: s } = self;
+        let hist: serde_json::Map<String, serde_json::Value> =
+            s.class_histogram.iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
+        let f = &s.frustum;
+        json!({
+            "scan": scan.display().to_string(),
+            "labels": labels.map(|p| p.display().to_string()),
+            "format": kind.name(),
+            "grid": [grid.height, grid.width],
+            "fov_up_deg": sensor.fov_up_deg,
+            "fov_down_deg": sensor.fov_down_deg,
+            "points": s.points,
+            "bounds_min": s.bounds_min,
+            "bounds_max": s.bounds_max,
+            "cells_occupied": f.cells_occupied,
+            "empty_fraction": f.empty_fraction,
+            "max_points_per_cell": f.max_points_per_cell,
+            "mean_points_per_cell": f.mean_points_per_cell,
+            "points_lost_range_image": f.points_lost_range_image,
+            "class_histogram": hist,
+            "instances": s.instances,
+        })
     }
-    let f = &s.frustum;
-    println!(
-        "frustum   {}x{} over {:+.1}/{:+.1} deg",
-        grid.height, grid.width, sensor.fov_up_deg, sensor.fov_down_deg
-    );
-    println!(
-        "  cells occupied       {} of {} ({:.2} % empty)",
-        f.cells_occupied,
-        f.cells_total,
-        100.0 * f.empty_fraction
-    );
-    println!("  points per cell      mean {:.2}, max {}", f.mean_points_per_cell, f.max_points_per_cell);
-    println!("  lost by range image  {:.2} % of points", 100.0 * f.points_lost_range_image);
-    if s.class_histogram.is_empty() {
-        return;
-    }
-    let map = kind.label_map();
-    println!("classes   raw id  name                    trains as         points   share");
-    for (&raw, &n) in &s.class_histogram {
-        let t = map.to_train(raw);
-        let train =
-            if t == map.ignore_index() { "ignore".to_string() } else { map.class_name(t).to_string() };
+
+    fn print_text(&self) {
+        let Report { scan, labels, kind, sensor, grid, summary: s } = self;
+        println!("scan      {} ({})", scan.display(), kind.name());
+        println!("labels    {}", labels.map_or("none".into(), |p| p.display().to_string()));
+        println!("points    {}", s.points);
+        if let (Some(lo), Some(hi)) = (s.bounds_min, s.bounds_max) {
+            let names = ["x", "y", "z", "intensity"];
+            let b: Vec<String> =
+                (0..4).map(|k| format!("{} [{:.2}, {:.2}]", names[k], lo[k], hi[k])).collect();
+            println!("bounds    {}", b.join("  "));
+        }
+        let f = &s.frustum;
         println!(
-            "          {raw:>6}  {:<22}  {train:<15} {n:>8}  {:>5.2} %",
-            map.raw_name(raw).unwrap_or("(unknown id)"),
-            100.0 * n as f64 / s.points as f64
+            "frustum   {}x{} over {:+.1}/{:+.1} deg",
+            grid.height, grid.width, sensor.fov_up_deg, sensor.fov_down_deg
         );
-    }
-    if s.instances > 0 {
-        println!("instances {}", s.instances);
+        println!(
+            "  cells occupied       {} of {} ({:.2} % empty)",
+            f.cells_occupied,
+            f.cells_total,
+            100.0 * f.empty_fraction
+        );
+        println!("  points per cell      mean {:.2}, max {}", f.mean_points_per_cell, f.max_points_per_cell);
+        println!("  lost by range image  {:.2} % of points", 100.0 * f.points_lost_range_image);
+        if s.class_histogram.is_empty() {
+            return;
+        }
+        let map = kind.label_map();
+        println!("classes   raw id  name                    trains as         points   share");
+        for (&raw, &n) in &s.class_histogram {
+            let t = map.to_train(raw);
+            let train =
+                if t == map.ignore_index() { "ignore".to_string() } else { map.class_name(t).to_string() };
+            println!(
+                "          {raw:>6}  {:<22}  {train:<15} {n:>8}  {:>5.2} %",
+                map.raw_name(raw).unwrap_or("(unknown id)"),
+                100.0 * n as f64 / s.points as f64
+            );
+        }
+        if s.instances > 0 {
+            println!("instances {}", s.instances);
+        }
     }
 }
