@@ -56,3 +56,40 @@ fn same_seed_same_bytes() {
         assert_eq!(read(&a), read(&b), "{f} differs between two runs with the same seed");
     }
 }
+
+#[test]
+fn a_finished_dataset_is_reused_and_another_config_needs_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("synth");
+    let args = |seed: &'static str| {
+        [
+            "synth",
+            "--out",
+            out.to_str().unwrap(),
+            "--profile",
+            "nuscenes32",
+            "--scans-per-sequence",
+            "1",
+            "--seed",
+            seed,
+        ]
+        .map(String::from)
+    };
+    let go = |a: &[String]| run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(go(&args("1")).status.success());
+    let bin = out.join("sequences/00/velodyne/000000.bin");
+    let before = std::fs::metadata(&bin).unwrap().modified().unwrap();
+    let again = go(&args("1"));
+    assert!(again.status.success());
+    assert!(text(&again).1.contains("nothing to do"), "{}", text(&again).1);
+    assert_eq!(std::fs::metadata(&bin).unwrap().modified().unwrap(), before, "reused, not rewritten");
+    let other = go(&args("2"));
+    assert_eq!(other.status.code(), Some(2));
+    assert!(text(&other).1.contains("--force"), "{}", text(&other).1);
+    let mut forced = args("2").to_vec();
+    forced.push("--force".into());
+    assert!(go(&forced).status.success());
+    assert_ne!(std::fs::read(&bin).unwrap(), Vec::<u8>::new());
+    let toml = std::fs::read_to_string(out.join("synth.toml")).unwrap();
+    assert!(toml.contains("seed = 2") && toml.contains("complete = true"), "{toml}");
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{anyhow, Context, Result};
-use frnet::synth::{write_dataset, Profile, SynthConfig};
+use frnet::synth::{prepare_output, write_dataset, Prepared, Profile, SynthConfig};
 
 use super::require_positive;
 use crate::progress;
@@ -32,6 +32,11 @@ pub struct Args {
     /// Number of the first sequence folder (00 by default).
     #[arg(long, default_value_t = 0)]
     first_sequence: usize,
+    /// Replace an earlier synthetic dataset of another config in --out (only its
+    /// `sequences/` and `synth.toml`). Without it such a folder is an error; a finished dataset
+    /// of the same config is always reused as it is.
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args, quiet: bool) -> Result<()> {
@@ -48,6 +53,17 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         scribble: args.scribble,
         first_sequence: args.first_sequence,
     };
+    let info_path = args.out.join("synth.toml");
+    if let Prepared::UpToDate(info) = prepare_output(&cfg, &args.out, args.force)? {
+        eprintln!(
+            "{} already holds these {} scans ({} points); nothing to do (see {})",
+            args.out.display(),
+            info.scans_written,
+            info.points_total,
+            info_path.display()
+        );
+        return Ok(());
+    }
     let total = (args.sequences * args.scans_per_sequence) as u64;
     let bar = progress::bar(total, "synth", quiet);
     let start = Instant::now();
@@ -60,8 +76,8 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         profile.name(),
         args.out.display(),
         1000.0 * secs / total as f64,
-        args.out.join("synth.toml").display()
+        info_path.display()
     );
-    let _ = info;
+    debug_assert_eq!(info.scans_written as u64, total);
     Ok(())
 }

@@ -22,6 +22,7 @@
 mod geometry;
 mod ground;
 mod layout;
+mod output;
 mod raycast;
 mod scene;
 mod scribble;
@@ -40,11 +41,16 @@ use mixing::{FrustumGrid, Scan, SensorProfile};
 use serde::{Deserialize, Serialize};
 
 use crate::data::{io, kitti, DataError};
+pub use output::{prepare_output, Prepared};
 pub use scene::is_thing;
 use sensor::{hash2, SensorModel};
 
 /// Streets are laid out in blocks of this many scans (about 100 m of driving).
 pub const STREET_BLOCK_SCANS: usize = 100;
+
+/// Version of the simulator's output: bump it whenever the same config would give other bytes,
+/// so cached datasets of an older version are not reused.
+pub const FORMAT_VERSION: u32 = 1;
 
 /// Name of the run description written at the dataset root.
 pub const INFO_FILE: &str = "synth.toml";
@@ -305,7 +311,7 @@ impl SynthInfo {
         let (grid_height, grid_width) = cfg.profile.default_grid();
         Self {
             generator: "frnet-synth".into(),
-            format_version: 1,
+            format_version: FORMAT_VERSION,
             profile: cfg.profile,
             beams: s.beams,
             fov_up_deg: s.fov_up_deg,
