@@ -32,16 +32,6 @@ impl SensorProfile {
         Self { fov_up_deg: 7.0, fov_down_deg: -16.0, beams: 40 }
     }
 
-    /// A profile by its name as used on the command line and in TOML files.
-    pub fn by_name(name: &str) -> Option<Self> {
-        match name {
-            "kitti64" | "semantickitti" | "kitti" | "scribblekitti" => Some(Self::kitti64()),
-            "nuscenes32" | "nuscenes" => Some(Self::nuscenes32()),
-            "poss40" | "semanticposs" | "poss" => Some(Self::poss40()),
-            _ => None,
-        }
-    }
-
     /// Total vertical field of view in radians, |up| + |down| (paper eq. (1)).
     pub fn fov_rad(&self) -> f32 {
         (self.fov_up_deg.abs() + self.fov_down_deg.abs()).to_radians()
