@@ -7,12 +7,21 @@
 //!
 //! Arithmetic is in `f32` in the authors' operation order, so cells match their PyTorch code.
 //! The authors do not guard d = 0 (`asin(0/0)` is NaN); here a point at the origin gets pitch 0.
+//! φ is taken as φ_up − φ_down with offset −φ_down: for the paper's sensors (φ_up ≥ 0 ≥ φ_down)
+//! that is eq. (1)'s |φ_up| + |φ_down| and |φ_down| exactly, and it stays right for a FOV that
+//! lies wholly above or below the horizon, where the absolute values would not.
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::scan::Scan;
 use crate::sensor::SensorProfile;
+
+/// Largest grid side; far beyond any LiDAR's beams or azimuth steps.
+const MAX_SIDE: usize = 1 << 16;
+/// Largest grid (64 M cells, 256 MiB per u32 image): a typo such as `64x5120000` is an error,
+/// not an out-of-memory abort.
+const MAX_CELLS: usize = 1 << 26;
 
 /// A frustum cell / range-image pixel: `row` counts from the top of the FOV.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -26,9 +35,9 @@ pub struct Cell {
 pub struct FrustumGrid {
     pub height: usize,
     pub width: usize,
-    /// |φ_down| in radians.
+    /// −φ_down in radians (|φ_down| for a FOV that reaches below the horizon).
     fov_down_abs: f32,
-    /// φ = |φ_up| + |φ_down| in radians.
+    /// φ = φ_up − φ_down in radians (|φ_up| + |φ_down| for the paper's sensors).
     fov: f32,
 }
 
@@ -51,19 +60,14 @@ impl FrustumGrid {
     /// A grid of `height` rows and `width` columns over `sensor`'s vertical field of view.
     pub fn new(sensor: &SensorProfile, height: usize, width: usize) -> Result<Self> {
         sensor.validate()?;
-        if height == 0 || width == 0 || height > u32::MAX as usize || width > u32::MAX as usize {
+        if height == 0 || width == 0 || height > MAX_SIDE || width > MAX_SIDE || height * width > MAX_CELLS {
             return Err(Error::Invalid {
                 key: "grid",
                 value: format!("{height}x{width}"),
-                reason: "grid height and width must be between 1 and 2^32-1",
+                reason: "grid sides must be 1..=65536 and the grid at most 2^26 cells",
             });
         }
-        Ok(Self {
-            height,
-            width,
-            fov_down_abs: sensor.fov_down_deg.abs().to_radians(),
-            fov: sensor.fov_rad(),
-        })
+        Ok(Self { height, width, fov_down_abs: (-sensor.fov_down_deg).to_radians(), fov: sensor.fov_rad() })
     }
 
     /// Number of cells, H·W.
@@ -194,7 +198,24 @@ mod tests {
     #[test]
     fn bad_grid_is_an_error() {
         assert!(FrustumGrid::new(&SensorProfile::kitti64(), 0, 512).is_err());
+        assert!(FrustumGrid::new(&SensorProfile::kitti64(), 64, 5_120_000).is_err());
+        assert!(FrustumGrid::new(&SensorProfile::kitti64(), 8192, 8193).is_err());
+        assert!(FrustumGrid::new(&SensorProfile::kitti64(), 64, 65536).is_ok());
         let flat = SensorProfile { fov_up_deg: 0.0, fov_down_deg: 0.0, beams: 1 };
         assert!(FrustumGrid::new(&flat, 64, 512).is_err());
+        let upside_down = SensorProfile { fov_up_deg: -25.0, fov_down_deg: 3.0, beams: 64 };
+        let e = FrustumGrid::new(&upside_down, 64, 512).unwrap_err().to_string();
+        assert!(e.contains("fov_up must lie above fov_down"), "{e}");
+    }
+
+    #[test]
+    fn a_fov_below_the_horizon_spans_the_rows() {
+        // A sensor looking 5°..25° down: eq. (1) with |up| + |down| would give a 30° FOV.
+        let down = SensorProfile { fov_up_deg: -5.0, fov_down_deg: -25.0, beams: 20 };
+        let g = FrustumGrid::new(&down, 20, 512).unwrap();
+        let at = |deg: f32| g.project(1.0, 0.0, -deg.to_radians().tan()).row;
+        assert_eq!(at(5.5), 0);
+        assert_eq!(at(15.5), 10);
+        assert_eq!(at(24.5), 19);
     }
 }

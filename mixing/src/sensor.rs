@@ -32,9 +32,11 @@ impl SensorProfile {
         Self { fov_up_deg: 7.0, fov_down_deg: -16.0, beams: 40 }
     }
 
-    /// Total vertical field of view in radians, |up| + |down| (paper eq. (1)).
+    /// Total vertical field of view in radians, up − down. For the paper's sensors (up ≥ 0 ≥
+    /// down) this is eq. (1)'s |φ_up| + |φ_down|, bit for bit; unlike the absolute values it
+    /// stays right for a FOV entirely above or below the horizon.
     pub fn fov_rad(&self) -> f32 {
-        (self.fov_up_deg.abs() + self.fov_down_deg.abs()).to_radians()
+        (self.fov_up_deg - self.fov_down_deg).to_radians()
     }
 
     /// Checks that the field of view is positive and finite and that there is at least one beam.
@@ -46,11 +48,18 @@ impl SensorProfile {
                 reason: "field of view must be finite",
             });
         }
-        if self.fov_rad() <= 0.0 {
+        if self.fov_up_deg <= self.fov_down_deg {
             return Err(Error::Invalid {
                 key: "fov",
                 value: format!("{}/{}", self.fov_up_deg, self.fov_down_deg),
-                reason: "vertical field of view must be wider than 0 degrees",
+                reason: "fov_up must lie above fov_down (e.g. +3/-25 for an HDL-64E)",
+            });
+        }
+        if self.fov_up_deg > 90.0 || self.fov_down_deg < -90.0 {
+            return Err(Error::Invalid {
+                key: "fov",
+                value: format!("{}/{}", self.fov_up_deg, self.fov_down_deg),
+                reason: "pitch angles lie within -90 and +90 degrees",
             });
         }
         if self.beams == 0 {
