@@ -8,7 +8,7 @@ pub enum Error {
     LengthMismatch { what: &'static str, got: usize, points: usize },
     /// A point has a NaN or infinite coordinate or intensity.
     #[error("point {index} has a non-finite value ({value}) in channel {channel}")]
-    NonFinite { index: usize, channel: &'static str, value: f32 },
+    NonFinite { index: usize, channel: String, value: f32 },
     /// A configuration value is out of its valid range.
     #[error("invalid {key} = {value}: {reason}")]
     Invalid { key: &'static str, value: String, reason: &'static str },

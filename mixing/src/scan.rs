@@ -99,13 +99,14 @@ impl Scan {
         for (index, p) in self.xyzi.iter().enumerate() {
             for (c, &value) in p.iter().enumerate() {
                 if !value.is_finite() {
-                    return Err(Error::NonFinite { index, channel: NAMES[c], value });
+                    return Err(Error::NonFinite { index, channel: NAMES[c].to_string(), value });
                 }
             }
         }
         let d = self.extra_dim().max(1);
         if let Some(k) = self.extra.iter().position(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { index: k / d, channel: "extra", value: self.extra[k] });
+            let channel = self.extra_names.get(k % d).cloned().unwrap_or_else(|| "extra".into());
+            return Err(Error::NonFinite { index: k / d, channel, value: self.extra[k] });
         }
         Ok(())
     }
@@ -201,7 +202,13 @@ mod tests {
         let mut s = scan3();
         s.xyzi[1][2] = f32::NAN;
         let e = s.validate().unwrap_err();
-        assert!(matches!(e, Error::NonFinite { index: 1, channel: "z", .. }), "{e}");
+        assert_eq!(e.to_string(), "point 1 has a non-finite value (NaN) in channel z");
+        let mut s = scan3();
+        s.extra[2] = f32::INFINITY;
+        assert_eq!(
+            s.validate().unwrap_err().to_string(),
+            "point 2 has a non-finite value (inf) in channel ring"
+        );
         let e = Scan::from_xyzi(vec![[0.0; 4]; 3]).with_labels(vec![1, 2], None).unwrap_err();
         assert_eq!(e.to_string(), "semantic labels has 2 entries for 3 points");
     }

@@ -67,10 +67,13 @@ fn frame_000000_at_64x2048_and_labels_found_beside_the_scan() {
 }
 
 #[test]
-fn fov_flags_change_the_rows() {
+fn fov_flags_match_the_numpy_reference() {
     let Some(data) = shared_data() else { return };
     let bin = data.join("semantickitti-sample/sequences/00/velodyne/000000.bin");
-    let narrow = run_json(&["inspect", bin.to_str().unwrap(), "--fov-up", "2", "--fov-down", "-24.8"]);
-    assert_eq!(narrow["fov_down_deg"].as_f64().unwrap() as f32, -24.8);
-    assert_ne!(narrow["cells_occupied"], 26_254);
+    // `python3 tests/golden/inspect_reference.py .../sequences/00 000000 64 512 2 -24.8`
+    let v = run_json(&["inspect", bin.to_str().unwrap(), "--fov-up", "2", "--fov-down", "-24.8"]);
+    assert_eq!(v["fov_down_deg"].as_f64().unwrap() as f32, -24.8);
+    assert_eq!(v["cells_occupied"], 26_050);
+    assert_eq!(v["max_points_per_cell"], 36);
+    assert!((v["points_lost_range_image"].as_f64().unwrap() - 0.7910450155613309).abs() < 1e-9);
 }

@@ -66,26 +66,6 @@ pub fn read_u32s(path: &Path) -> DataResult<Vec<u32>> {
     Ok(bytes.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
 }
 
-/// Checks that every value of a record array is finite; `names` gives the record layout.
-///
-/// Same message as `Scan::validate` ("point 17 has a non-finite value (NaN) in channel z"), but
-/// it can name channels beyond x, y, z, intensity (nuScenes' `ring`).
-pub fn check_finite(path: &Path, values: &[f32], names: &[&str]) -> DataResult<()> {
-    let d = names.len().max(1);
-    match values.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(k) => Err(DataError::format(
-            path,
-            format!(
-                "point {} has a non-finite value ({}) in channel {}",
-                k / d,
-                values[k],
-                names.get(k % d).copied().unwrap_or("?")
-            ),
-        )),
-    }
-}
-
 /// Packs `f32` values little-endian.
 pub fn f32_bytes(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
     values.into_iter().flat_map(f32::to_le_bytes).collect()

@@ -10,14 +10,10 @@ use super::error::{DataError, DataResult};
 use super::io;
 use super::label_map::LabelMap;
 
-/// Names of the five float32 channels of a `.pcd.bin`, as errors report them.
-const CHANNELS: [&str; 5] = ["x", "y", "z", "intensity", "ring"];
-
 /// Reads a `.pcd.bin`: x, y, z, intensity into `xyzi`, the ring (beam 0..31) as extra channel
 /// `"ring"`. Non-finite values are rejected, never dropped (result files need one id per point).
 pub fn read_nuscenes_points(path: &Path) -> DataResult<Scan> {
     let v = io::read_f32_records(path, 5)?;
-    io::check_finite(path, &v, &CHANNELS)?;
     let mut scan = Scan::from_xyzi(v.chunks_exact(5).map(|c| [c[0], c[1], c[2], c[3]]).collect());
     scan.extra_names = vec!["ring".to_string()];
     scan.extra = v.chunks_exact(5).map(|c| c[4]).collect();
