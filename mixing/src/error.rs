@@ -9,6 +9,12 @@ pub enum Error {
     /// A point has a NaN or infinite coordinate or intensity.
     #[error("point {index} has a non-finite value ({value}) in channel {channel}")]
     NonFinite { index: usize, channel: String, value: f32 },
+    /// An augmentation got a scan without points.
+    #[error("{what} has no points")]
+    Empty { what: &'static str },
+    /// A scan source (dataset) failed to deliver the scan a mixer drew.
+    #[error("scan {index} of the mixing source: {message}")]
+    Source { index: usize, message: String },
     /// A configuration value is out of its valid range.
     #[error("invalid {key} = {value}: {reason}")]
     Invalid { key: &'static str, value: String, reason: &'static str },

@@ -20,14 +20,28 @@
 //! ```
 
 mod error;
+pub mod frustum_mix;
+pub mod global;
+pub mod instance_copy;
+pub mod laser_mix;
+mod op;
+pub mod polar_mix;
 mod projection;
+pub mod range_interp;
 mod range_image;
 mod scan;
 mod sensor;
 
 pub use error::{Error, Result};
+pub use frustum_mix::{Direction, FrustumMix, FrustumMixPlan};
+pub use global::{Flip, FlipPlan, Jitter, JitterPlan, Rotate, RotatePlan, Scale, ScalePlan, Translate, TranslatePlan};
+pub use instance_copy::{InstanceCopy, InstanceCopyPlan};
+pub use laser_mix::{LaserMix, LaserMixPlan};
+pub use op::{GridSpec, Mixer, Plan, Transform};
+pub use polar_mix::{Paste, PolarMix, PolarMixPlan, Sector};
 pub use projection::{Cell, FrustumGrid, FrustumStats};
 pub use range_image::RangeImage;
+pub use range_interp::{RangeInterp, Window};
 pub use scan::Scan;
 pub use sensor::SensorProfile;
 

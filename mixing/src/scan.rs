@@ -24,6 +24,11 @@ pub struct Scan {
     pub semantic: Option<Vec<u32>>,
     /// Per-point instance id (0 = no instance, as in SemanticKITTI).
     pub instance: Option<Vec<u32>>,
+    /// Per-point "made by an augmentation" flag (RangeInterpolation fills, pasted instances);
+    /// `None` means every point is original. A trainer drops the predictions of created points
+    /// at evaluation, as the authors slice the logits back to the original point count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub created: Option<Vec<bool>>,
 }
 
 impl Scan {
@@ -86,6 +91,11 @@ impl Scan {
                 return Err(Error::LengthMismatch { what: "instance ids", got: s.len(), points: n });
             }
         }
+        if let Some(s) = &self.created {
+            if s.len() != n {
+                return Err(Error::LengthMismatch { what: "created flags", got: s.len(), points: n });
+            }
+        }
         Ok(())
     }
 
@@ -127,13 +137,69 @@ impl Scan {
             extra,
             semantic: self.semantic.as_ref().map(|s| indices.iter().map(|&i| s[i]).collect()),
             instance: self.instance.as_ref().map(|s| indices.iter().map(|&i| s[i]).collect()),
+            created: self.created.as_ref().map(|s| indices.iter().map(|&i| s[i]).collect()),
         }
+    }
+
+    /// Whether point `i` was made by an augmentation rather than measured.
+    pub fn is_created(&self, i: usize) -> bool {
+        self.created.as_ref().is_some_and(|c| c[i])
+    }
+
+    /// Number of points made by augmentations.
+    pub fn created_count(&self) -> usize {
+        self.created.as_ref().map_or(0, |c| c.iter().filter(|&&b| b).count())
+    }
+
+    /// Indices of the measured (not created) points, in order: the points whose predictions
+    /// count at evaluation.
+    pub fn original_indices(&self) -> Vec<usize> {
+        (0..self.len()).filter(|&i| !self.is_created(i)).collect()
+    }
+
+    /// Marks every point of this scan as created (for points pasted into another scan).
+    pub fn mark_created(mut self) -> Self {
+        self.created = Some(vec![true; self.len()]);
+        self
+    }
+
+    /// Checks that the scan can enter an augmentation: non-empty, with consistent arrays.
+    pub fn check_input(&self, what: &'static str) -> Result<()> {
+        if self.is_empty() {
+            return Err(Error::Empty { what });
+        }
+        self.check_lengths()
+    }
+
+    /// Checks that two scans can be mixed: both non-empty and consistent, with the same extra
+    /// channels and the same label arrays (a labelled scan mixed with an unlabelled one would
+    /// give points without labels).
+    pub fn check_pair(a: &Scan, b: &Scan) -> Result<()> {
+        a.check_input("scan A")?;
+        b.check_input("scan B")?;
+        if a.extra_names != b.extra_names {
+            return Err(Error::Invalid {
+                key: "extra_names",
+                value: format!("{:?} vs {:?}", a.extra_names, b.extra_names),
+                reason: "scans with different extra channels cannot be mixed",
+            });
+        }
+        let has = |s: &Scan| (s.semantic.is_some(), s.instance.is_some());
+        if has(a) != has(b) {
+            return Err(Error::Invalid {
+                key: "labels",
+                value: format!("semantic/instance {:?} vs {:?}", has(a), has(b)),
+                reason: "both scans must carry the same label arrays",
+            });
+        }
+        Ok(())
     }
 
     /// Appends `other`'s points after this scan's points.
     ///
     /// Both scans must have the same extra channels. A label array present on only one side is
-    /// filled with 0 (SemanticKITTI's "unlabeled" / "no instance") for the other side's points.
+    /// filled with 0 (SemanticKITTI's "unlabeled" / "no instance") for the other side's points;
+    /// points without created flags count as original.
     pub fn append(&mut self, other: &Scan) -> Result<()> {
         if self.extra_names != other.extra_names {
             return Err(Error::Invalid {
@@ -157,6 +223,16 @@ impl Scan {
         }
         join(&mut self.semantic, &other.semantic, n, m);
         join(&mut self.instance, &other.instance, n, m);
+        match (self.created.as_mut(), &other.created) {
+            (None, None) => {}
+            (Some(a), Some(b)) => a.extend_from_slice(b),
+            (Some(a), None) => a.extend(std::iter::repeat_n(false, m)),
+            (None, Some(b)) => {
+                let mut v = vec![false; n];
+                v.extend_from_slice(b);
+                self.created = Some(v);
+            }
+        }
         self.xyzi.extend_from_slice(&other.xyzi);
         self.extra.extend_from_slice(&other.extra);
         Ok(())
@@ -195,6 +271,32 @@ mod tests {
         assert_eq!(a.semantic.as_ref().unwrap()[3..], [0, 0, 0]);
         assert_eq!(a.instance.as_ref().unwrap()[3..], [1, 0, 0]);
         a.validate().unwrap();
+    }
+
+    #[test]
+    fn created_flags_travel_with_points() {
+        let mut a = scan3();
+        let b = scan3().select(&[1]).mark_created();
+        a.append(&b).unwrap();
+        assert_eq!(a.created.as_deref(), Some(&[false, false, false, true][..]));
+        assert_eq!(a.created_count(), 1);
+        assert_eq!(a.original_indices(), vec![0, 1, 2]);
+        let s = a.select(&[3, 0]);
+        assert!(s.is_created(0) && !s.is_created(1));
+        s.validate().unwrap();
+    }
+
+    #[test]
+    fn pairs_must_match() {
+        let a = scan3();
+        assert_eq!(Scan::default().check_input("scan A").unwrap_err().to_string(), "scan A has no points");
+        let mut b = scan3();
+        b.semantic = None;
+        assert!(Scan::check_pair(&a, &b).unwrap_err().to_string().starts_with("invalid labels"));
+        let mut b = scan3();
+        b.extra_names = vec!["time".into()];
+        assert!(Scan::check_pair(&a, &b).is_err());
+        Scan::check_pair(&a, &scan3()).unwrap();
     }
 
     #[test]
