@@ -50,3 +50,17 @@ pub fn shared_data() -> Option<PathBuf> {
         None
     }
 }
+
+/// Runs `experiments ARGS...`, asserts it failed the way every usage or input error must (exit
+/// code 2, stderr exactly one line starting with `error:`, nothing on stdout) and returns that
+/// line.
+pub fn run_fails(args: &[&str]) -> String {
+    let out = run(args);
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "experiments {args:?}: status {:?}, stderr {stderr}", out.status);
+    let line = stderr.strip_suffix('\n').unwrap_or(&stderr);
+    assert!(line.starts_with("error: ") && !line.contains('\n'), "experiments {args:?}: stderr {stderr:?}");
+    assert!(!line.contains("panicked"), "experiments {args:?} panicked: {stderr}");
+    assert_eq!(stdout, "", "experiments {args:?} printed to stdout");
+    line.to_string()
+}

@@ -6,10 +6,12 @@
 
 use std::process::ExitCode;
 
+use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 
 mod cmd;
 mod progress;
+mod render;
 
 #[derive(Parser)]
 #[command(
@@ -31,13 +33,26 @@ enum Command {
     Synth(cmd::synth::Args),
     /// Print point count, bounds, class histogram and frustum statistics of one scan.
     Inspect(cmd::inspect::Args),
+    /// Apply one augmentation (flip ... range_interp) to a scan, or mix two; optionally draw it.
+    Augment(Box<cmd::augment::Args>),
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // Help and version go to stdout with status 0, as clap does them.
+        Err(e) if !e.use_stderr() || e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            e.exit()
+        }
+        Err(e) => {
+            eprintln!("{}", one_line(&e));
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
         Command::Synth(args) => cmd::synth::run(args, cli.quiet),
         Command::Inspect(args) => cmd::inspect::run(args),
+        Command::Augment(args) => cmd::augment::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -46,4 +61,13 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// A usage error on one line, like every other error: clap's message without its usage block
+/// (`error: invalid value 'x' for '--areas <N>': invalid digit found in string`).
+fn one_line(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let lines =
+        text.lines().map(str::trim).take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more"));
+    lines.filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
 }

@@ -245,12 +245,20 @@ fn check_jitter(plan: &JitterPlan) -> Result<[Normal<f64>; 3]> {
             reason: "must be finite with min <= max",
         });
     }
-    Ok([normal("jitter.std", plan.std[0])?, normal("jitter.std", plan.std[1])?, normal("jitter.std", plan.std[2])?])
+    Ok([
+        normal("jitter.std", plan.std[0])?,
+        normal("jitter.std", plan.std[1])?,
+        normal("jitter.std", plan.std[2])?,
+    ])
 }
 
 fn uniform<R: Rng + ?Sized>(rng: &mut R, key: &'static str, [lo, hi]: [f64; 2]) -> Result<f64> {
     if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-        return Err(Error::Invalid { key, value: format!("[{lo}, {hi}]"), reason: "must be finite with min <= max" });
+        return Err(Error::Invalid {
+            key,
+            value: format!("[{lo}, {hi}]"),
+            reason: "must be finite with min <= max",
+        });
     }
     Ok(if lo == hi { lo } else { rng.random_range(lo..hi) })
 }

@@ -19,25 +19,34 @@
 //! assert_eq!(stats.cells_occupied, 2);
 //! ```
 
+mod angle_split;
 mod error;
 pub mod frustum_mix;
 pub mod global;
 pub mod instance_copy;
 pub mod laser_mix;
 mod op;
+pub mod pipeline;
 pub mod polar_mix;
 mod projection;
-pub mod range_interp;
 mod range_image;
+pub mod range_interp;
 mod scan;
 mod sensor;
+#[cfg(test)]
+mod test_util;
 
 pub use error::{Error, Result};
 pub use frustum_mix::{Direction, FrustumMix, FrustumMixPlan};
-pub use global::{Flip, FlipPlan, Jitter, JitterPlan, Rotate, RotatePlan, Scale, ScalePlan, Translate, TranslatePlan};
+pub use global::{
+    Flip, FlipPlan, Jitter, JitterPlan, Rotate, RotatePlan, Scale, ScalePlan, Translate, TranslatePlan,
+};
 pub use instance_copy::{InstanceCopy, InstanceCopyPlan};
 pub use laser_mix::{LaserMix, LaserMixPlan};
 pub use op::{GridSpec, Mixer, Plan, Transform};
+pub use pipeline::{
+    MixPlan, Op, OpKind, Pipeline, PipelineConfig, PipelineError, PipelinePlan, ScanSource, Step, StepPlan,
+};
 pub use polar_mix::{Paste, PolarMix, PolarMixPlan, Sector};
 pub use projection::{Cell, FrustumGrid, FrustumStats};
 pub use range_image::RangeImage;

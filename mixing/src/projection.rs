@@ -82,12 +82,25 @@ impl FrustumGrid {
 
     /// The cell of one point (eq. (1), floor and clamp).
     pub fn project(&self, x: f32, y: f32, z: f32) -> Cell {
+        Cell { row: self.row(x, y, z), col: self.col(x, y, z) }
+    }
+
+    /// Only the row of [`project`](Self::project), bit for bit: the pitch half of eq. (1), for
+    /// callers (vertical FrustumMix) that need no `atan2`.
+    pub fn row(&self, x: f32, y: f32, z: f32) -> u32 {
         let d = (x * x + y * y + z * z).sqrt();
-        let yaw = -y.atan2(x);
         let pitch = if d > 0.0 { (z / d).clamp(-1.0, 1.0).asin() } else { 0.0 };
-        let u = 0.5 * (yaw / std::f32::consts::PI + 1.0) * self.width as f32;
         let v = (1.0 - (pitch + self.fov_down_abs) / self.fov) * self.height as f32;
-        Cell { row: clamp_floor(v, self.height), col: clamp_floor(u, self.width) }
+        clamp_floor(v, self.height)
+    }
+
+    /// Only the column of [`project`](Self::project), bit for bit: the yaw half of eq. (1), for
+    /// callers (horizontal FrustumMix) that need no `asin`. `z` is unused; it keeps the
+    /// signature parallel to `project`.
+    pub fn col(&self, x: f32, y: f32, _z: f32) -> u32 {
+        let yaw = -y.atan2(x);
+        let u = 0.5 * (yaw / std::f32::consts::PI + 1.0) * self.width as f32;
+        clamp_floor(u, self.width)
     }
 
     /// The cell of every point of a scan, in point order.
@@ -123,14 +136,16 @@ impl FrustumGrid {
 }
 
 /// `floor(x)` clamped to `[0, n − 1]`; NaN goes to 0.
+///
+/// Truncation equals floor for x ≥ 0, and negative x and NaN go to 0 anyway, so no call to
+/// `floorf` is needed (it is not inlined on baseline x86-64 and cost ~10 % of RangeInterp).
 fn clamp_floor(x: f32, n: usize) -> u32 {
-    let f = x.floor();
-    if f.is_nan() || f < 0.0 {
-        0
-    } else if f >= (n - 1) as f32 {
+    if x >= (n - 1) as f32 {
         (n - 1) as u32
+    } else if x >= 0.0 {
+        x as u32
     } else {
-        f as u32
+        0 // negative or NaN
     }
 }
 

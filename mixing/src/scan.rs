@@ -239,9 +239,80 @@ impl Scan {
     }
 }
 
+/// Indices where `mask == want`, in order.
+pub(crate) fn where_eq(mask: &[bool], want: bool) -> Vec<usize> {
+    let mut idx = Vec::with_capacity(mask.len());
+    idx.extend(mask.iter().enumerate().filter(|(_, &m)| m == want).map(|(i, _)| i));
+    idx
+}
+
+/// `a.select(ia)` with `b.select(ib)` appended ([`Scan::append`]'s rules for label arrays
+/// and created flags present on one side only), built in one pass at exact capacity.
+///
+/// # Panics
+/// If an index is out of bounds, or the scans' extra channels differ (callers check the pair).
+pub(crate) fn gather(a: &Scan, ia: &[usize], b: &Scan, ib: &[usize]) -> Scan {
+    assert_eq!(a.extra_names, b.extra_names, "gather needs scans with the same extra channels");
+    fn join<T: Copy>(
+        sa: Option<&[T]>,
+        ia: &[usize],
+        sb: Option<&[T]>,
+        ib: &[usize],
+        fill: T,
+    ) -> Option<Vec<T>> {
+        if sa.is_none() && sb.is_none() {
+            return None;
+        }
+        let mut v = Vec::with_capacity(ia.len() + ib.len());
+        match sa {
+            Some(s) => v.extend(ia.iter().map(|&i| s[i])),
+            None => v.resize(ia.len(), fill),
+        }
+        match sb {
+            Some(s) => v.extend(ib.iter().map(|&i| s[i])),
+            None => v.resize(ia.len() + ib.len(), fill),
+        }
+        Some(v)
+    }
+    let n = ia.len() + ib.len();
+    let d = a.extra_dim();
+    let mut xyzi = Vec::with_capacity(n);
+    xyzi.extend(ia.iter().map(|&i| a.xyzi[i]));
+    xyzi.extend(ib.iter().map(|&i| b.xyzi[i]));
+    let mut extra = Vec::with_capacity(n * d);
+    if d > 0 {
+        for &i in ia {
+            extra.extend_from_slice(a.extra_row(i));
+        }
+        for &i in ib {
+            extra.extend_from_slice(b.extra_row(i));
+        }
+    }
+    Scan {
+        xyzi,
+        extra_names: a.extra_names.clone(),
+        extra,
+        semantic: join(a.semantic.as_deref(), ia, b.semantic.as_deref(), ib, 0),
+        instance: join(a.instance.as_deref(), ia, b.instance.as_deref(), ib, 0),
+        created: join(a.created.as_deref(), ia, b.created.as_deref(), ib, false),
+    }
+}
+
+/// Indices of the points whose semantic label is in `classes`: class by class in list order,
+/// each class in point order, as the authors' PolarMix paste and FRNet's `InstanceCopy`
+/// concatenate them (a class listed twice is taken twice).
+pub(crate) fn class_indices(semantic: &[u32], classes: &[u32]) -> Vec<usize> {
+    let mut idx = Vec::new();
+    for &c in classes {
+        idx.extend(semantic.iter().enumerate().filter(|(_, &s)| s == c).map(|(i, _)| i));
+    }
+    idx
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_util::synthetic;
 
     fn scan3() -> Scan {
         let mut s = Scan::from_xyzi(vec![[1.0, 0.0, 0.0, 0.1], [0.0, 2.0, 0.0, 0.2], [0.0, 0.0, 3.0, 0.3]])
@@ -313,5 +384,18 @@ mod tests {
         );
         let e = Scan::from_xyzi(vec![[0.0; 4]; 3]).with_labels(vec![1, 2], None).unwrap_err();
         assert_eq!(e.to_string(), "semantic labels has 2 entries for 3 points");
+    }
+
+    #[test]
+    fn gather_equals_select_then_append() {
+        let (mut a, b) = (synthetic(1, 40), synthetic(2, 30));
+        a.created = Some((0..40).map(|i| i % 3 == 0).collect());
+        let (ia, ib) = ([3usize, 0, 39, 7], [29usize, 1, 1]);
+        let mut want = a.select(&ia);
+        want.append(&b.select(&ib)).unwrap();
+        assert_eq!(gather(&a, &ia, &b, &ib), want);
+        let mut want = b.select(&ib);
+        want.append(&a.select(&ia)).unwrap();
+        assert_eq!(gather(&b, &ib, &a, &ia), want);
     }
 }

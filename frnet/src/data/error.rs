@@ -5,13 +5,10 @@ use std::path::PathBuf;
 /// An error reading or writing a dataset file.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    /// The OS refused: missing file, permission, full disk.
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The OS refused: missing file, permission, full disk. The cause is part of the message
+    /// and deliberately not a `source`, so `{e:#}` chains do not print it twice.
+    #[error("{}: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     /// The file exists but its content is wrong (size, count, value).
     #[error("{}: {reason}", path.display())]
     Format { path: PathBuf, reason: String },
@@ -19,7 +16,7 @@ pub enum DataError {
 
 impl DataError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io { path: path.into(), cause: source }
     }
 
     pub fn format(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {

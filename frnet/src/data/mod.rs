@@ -34,7 +34,8 @@ pub use error::{DataError, DataResult};
 pub use kitti_layout::{list_kitti_layout, prediction_path, write_predictions_kitti};
 pub use label_map::{ClassInfo, LabelMap, RawLabel};
 pub use nuscenes::{
-    nuscenes_prediction_path, read_nuscenes_labels, read_nuscenes_points, write_predictions_nuscenes,
+    nuscenes_prediction_path, read_nuscenes_labels, read_nuscenes_points, write_nuscenes_labels,
+    write_nuscenes_points, write_predictions_nuscenes,
 };
 pub use nuscenes_list::{nuscenes_list_from_tables, read_nuscenes_list, write_nuscenes_list};
 pub use poss::{read_poss_tag, tag_pixels};

@@ -33,6 +33,36 @@ pub fn read_nuscenes_labels(path: &Path, points: usize) -> DataResult<Vec<u32>> 
     Ok(bytes.into_iter().map(u32::from).collect())
 }
 
+/// Writes a scan as a `.pcd.bin` (float32 x, y, z, intensity, ring per point), atomically:
+/// the inverse of [`read_nuscenes_points`]. The scan must carry exactly the one extra channel
+/// `ring`, as that reader gives it.
+pub fn write_nuscenes_points(path: &Path, scan: &Scan) -> DataResult<()> {
+    if scan.extra_names != ["ring"] {
+        return Err(DataError::format(
+            path,
+            format!(
+                "a .pcd.bin needs exactly the extra channel [\"ring\"], the scan has {:?}",
+                scan.extra_names
+            ),
+        ));
+    }
+    scan.check_lengths().map_err(|e| DataError::format(path, e.to_string()))?;
+    let rows = scan.xyzi.iter().zip(&scan.extra).flat_map(|(p, &ring)| [p[0], p[1], p[2], p[3], ring]);
+    io::atomic_write(path, &io::f32_bytes(rows))
+}
+
+/// Writes raw lidarseg ids as a label file (one uint8 per point), atomically: the inverse of
+/// [`read_nuscenes_labels`]. An id above 255 cannot be stored and is an error.
+pub fn write_nuscenes_labels(path: &Path, raw: &[u32]) -> DataResult<()> {
+    let mut bytes = Vec::with_capacity(raw.len());
+    for (i, &r) in raw.iter().enumerate() {
+        let b = u8::try_from(r)
+            .map_err(|_| DataError::format(path, format!("point {i}: raw id {r} does not fit in uint8")))?;
+        bytes.push(b);
+    }
+    io::atomic_write(path, &bytes)
+}
+
 /// Where the devkit expects a result: `root/lidarseg/<split>/<lidar_token>_lidarseg.bin`.
 pub fn nuscenes_prediction_path(root: &Path, split: &str, lidar_token: &str) -> PathBuf {
     root.join("lidarseg").join(split).join(format!("{lidar_token}_lidarseg.bin"))
@@ -82,6 +112,18 @@ mod tests {
         let l = tmp.path().join("tok_lidarseg.bin");
         io::atomic_write(&l, &[17, 24]).unwrap();
         assert_eq!(read_nuscenes_labels(&l, 2).unwrap(), vec![17, 24]);
+
+        // The writers are the readers' inverses, byte for byte.
+        let p2 = tmp.path().join("b__LIDAR_TOP__2.pcd.bin");
+        write_nuscenes_points(&p2, &scan).unwrap();
+        assert_eq!(io::read_bytes(&p2).unwrap(), io::read_bytes(&p).unwrap());
+        let l2 = tmp.path().join("tok2_lidarseg.bin");
+        write_nuscenes_labels(&l2, &[17, 24]).unwrap();
+        assert_eq!(io::read_bytes(&l2).unwrap(), io::read_bytes(&l).unwrap());
+        let e = write_nuscenes_labels(&l2, &[3, 256]).unwrap_err().to_string();
+        assert!(e.contains("tok2_lidarseg.bin") && e.contains("point 1: raw id 256"), "{e}");
+        let e = write_nuscenes_points(&p2, &Scan::from_xyzi(vec![[0.0; 4]])).unwrap_err().to_string();
+        assert!(e.contains("extra channel"), "{e}");
 
         let map = LabelMap::nuscenes();
         let r = nuscenes_prediction_path(tmp.path(), "val", "tok");
