@@ -3,6 +3,26 @@
 //!
 //! Geometry is computed in `f64` and stored back as `f32`; labels, intensity and extra
 //! channels are untouched and no point is added or removed.
+//!
+//! # Example
+//!
+//! ```
+//! use mixing::{Flip, FlipPlan, Rotate, Scan, Transform};
+//! use rand::SeedableRng;
+//!
+//! let scan = Scan::from_xyzi(vec![[3.0, 4.0, -1.0, 0.5]]).with_labels(vec![10], None)?;
+//! // A given plan: mirror x.
+//! let flipped = Flip::default().apply(&FlipPlan { x: true, y: false }, &scan)?;
+//! assert_eq!(flipped.xyzi[0], [-3.0, 4.0, -1.0, 0.5]);
+//! // A drawn rotation about z: range from the sensor, height, intensity and labels stay.
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+//! let (plan, rotated) = Rotate::default().run(&mut rng, &flipped)?;
+//! assert!((-std::f64::consts::PI..std::f64::consts::PI).contains(&plan.angle));
+//! assert!((rotated.range(0) - scan.range(0)).abs() < 1e-5);
+//! assert_eq!(rotated.xyzi[0][2..], [-1.0, 0.5]);
+//! assert_eq!(rotated.semantic, scan.semantic);
+//! # Ok::<(), mixing::Error>(())
+//! ```
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

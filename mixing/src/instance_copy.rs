@@ -17,6 +17,28 @@ pub const KITTI_CLASSES: [u32; 11] = [1, 2, 3, 4, 5, 6, 7, 11, 15, 17, 18];
 /// The authors' nuScenes list (training ids 0..=9, barrier … truck).
 pub const NUSCENES_CLASSES: [u32; 10] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9];
 
+/// InstanceCopy settings: the classes whose points are copied from scan B into scan A
+/// (default: [`KITTI_CLASSES`]).
+///
+/// # Example
+///
+/// ```
+/// use mixing::{InstanceCopy, Mixer, Scan};
+/// use rand::SeedableRng;
+///
+/// let a = Scan::from_xyzi(vec![[5.0, 0.0, -1.0, 0.1]]).with_labels(vec![0], None)?;
+/// let b = Scan::from_xyzi(vec![[8.0, 1.0, 0.0, 0.2], [9.0, 2.0, 0.0, 0.3], [7.0, -3.0, 0.5, 0.4]])
+///     .with_labels(vec![5, 0, 5], None)?;
+/// let copy = InstanceCopy { classes: vec![5] };
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+/// let (plan, out) = copy.run(&mut rng, &a, &b)?;
+/// assert_eq!(plan.classes, [5]); // nothing is random
+/// // All of A, then B's two class-5 points, marked created.
+/// assert_eq!(out.xyzi, [a.xyzi[0], b.xyzi[0], b.xyzi[2]]);
+/// assert_eq!(out.created_count(), 2);
+/// assert_eq!(out.original_indices(), [0]);
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct InstanceCopy {

@@ -21,6 +21,28 @@ use crate::op::{choose, Mixer};
 use crate::scan::{gather, where_eq, Scan};
 
 /// LaserMix sampling ranges (defaults: KITTI pitch range, the MinkUNet config's {3, 4, 5, 6}).
+///
+/// # Example
+///
+/// Two 14° bands over +3°/−25°: band 0 (−25°..−11°) keeps the first scan's points, band 1
+/// (−11°..+3°) takes the second's. [`apply_both`](LaserMix::apply_both) builds both mixes.
+///
+/// ```
+/// use mixing::{LaserMix, LaserMixPlan, Scan};
+///
+/// // Each scan: one point on the horizon, one about 20° below it.
+/// let a = Scan::from_xyzi(vec![[10.0, 0.0, 0.0, 0.1], [10.0, 0.0, -3.6, 0.1]])
+///     .with_labels(vec![1, 2], None)?;
+/// let b = Scan::from_xyzi(vec![[0.0, 9.0, 0.0, 0.9], [0.0, 9.0, -3.2, 0.9]])
+///     .with_labels(vec![3, 4], None)?;
+/// let plan = LaserMixPlan { fov_up_deg: 3.0, fov_down_deg: -25.0, areas: 2 };
+/// assert_eq!((plan.band(10.0, 0.0, 0.0), plan.band(10.0, 0.0, -3.6)), (1, 0));
+/// let (ab, ba) = LaserMix::default().apply_both(&plan, &a, &b)?;
+/// assert_eq!(ab.semantic, Some(vec![2, 3])); // A's low point, B's horizon point
+/// assert_eq!(ba.semantic, Some(vec![4, 1])); // B's low point, A's horizon point
+/// assert_eq!(ab.len() + ba.len(), a.len() + b.len());
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LaserMix {

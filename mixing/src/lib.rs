@@ -1,9 +1,15 @@
 //! # mixing
 //!
-//! The framework-free half of the FRNet toolkit: the point-cloud types every crate shares
-//! ([`Scan`], [`SensorProfile`]), the frustum / range projection of the FRNet paper's eq. (1)
-//! ([`FrustumGrid`], [`RangeImage`]), and — as they land — the paper's augmentations
-//! (FrustumMix, RangeInterpolation) and their peers (LaserMix, PolarMix, InstanceCopy).
+//! The framework-free augmentation toolkit of the FRNet workspace: FRNet's FrustumMix
+//! ([`FrustumMix`]) and RangeInterpolation ([`RangeInterp`], the nine windows of the paper's
+//! Tab. 7), the peers the paper compares with ([`LaserMix`], [`PolarMix`], [`InstanceCopy`]),
+//! global transforms ([`global`]), and a [`Pipeline`] that chains them from a serde / TOML
+//! config. It also owns the types every crate shares ([`Scan`], [`SensorProfile`]) and the
+//! frustum / range projection of the paper's eq. (1) ([`FrustumGrid`], [`RangeImage`]).
+//!
+//! Every operation splits *sampling* (random choices drawn into a serde plan) from *applying*
+//! (deterministic, reads only the plan): see [`Transform`] and [`Mixer`]. Labels, extra
+//! channels and [`Scan::created`] flags travel with their points.
 //!
 //! It depends on nothing heavier than `rand` and `serde`, so any Rust trainer can import it.
 //!

@@ -20,6 +20,30 @@ pub trait Plan: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwn
 impl<T: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned> Plan for T {}
 
 /// An augmentation of one scan (flip, rotate, …, RangeInterpolation).
+///
+/// # Example
+///
+/// Sample a plan, log it as JSON, and replay it: the same scan, bit for bit, from any instance.
+///
+/// ```
+/// use mixing::{Jitter, JitterPlan, Scan, Transform};
+/// use rand::SeedableRng;
+///
+/// let scan = Scan::from_xyzi(vec![[10.0, 0.0, -1.0, 0.5], [0.0, 8.0, -1.5, 0.2]])
+///     .with_labels(vec![1, 2], None)?;
+/// let jitter = Jitter::default();
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+/// let plan = jitter.sample(&mut rng, &scan)?;
+/// let out = jitter.apply(&plan, &scan)?;
+/// assert_ne!(out.xyzi, scan.xyzi);
+///
+/// let logged = serde_json::to_string(&plan)?;
+/// let back: JitterPlan = serde_json::from_str(&logged)?;
+/// assert_eq!(back, plan);
+/// let replay = Jitter { std: [0.0; 3], clip: [0.0, 0.0] }.apply(&back, &scan)?; // reads only the plan
+/// assert_eq!(replay, out);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub trait Transform {
     type Plan: Plan;
     /// Draws every random choice this operation makes on `scan`.
@@ -37,6 +61,31 @@ pub trait Transform {
 /// An augmentation that mixes scan `b` into scan `a` (FrustumMix, LaserMix, PolarMix,
 /// InstanceCopy). The output's points each come from exactly one input point, or are marked
 /// created ([`Scan::created`]).
+///
+/// # Example
+///
+/// Sample a plan for a pair, log it as JSON, and replay it with a default instance.
+///
+/// ```
+/// use mixing::{FrustumMix, FrustumMixPlan, Mixer, Scan};
+/// use rand::SeedableRng;
+///
+/// let a = Scan::from_xyzi(vec![[10.0, 0.0, 0.0, 0.1], [0.0, 10.0, -3.0, 0.1], [-10.0, 0.0, -1.0, 0.1]])
+///     .with_labels(vec![1, 2, 3], None)?;
+/// let b = Scan::from_xyzi(vec![[10.0, 1.0, -4.0, 0.9], [0.0, -10.0, 0.5, 0.9], [-9.0, -2.0, -2.0, 0.9]])
+///     .with_labels(vec![4, 5, 6], None)?;
+/// let mix = FrustumMix { vertical_areas: vec![2, 3], ..FrustumMix::default() };
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+/// let plan = mix.sample(&mut rng, &a, &b)?;
+/// let out = mix.apply(&plan, &a, &b)?;
+/// // Every output point is one of A's or one of B's.
+/// assert!(out.xyzi.iter().all(|p| a.xyzi.contains(p) || b.xyzi.contains(p)));
+///
+/// let logged = serde_json::to_string(&plan)?;
+/// let back: FrustumMixPlan = serde_json::from_str(&logged)?;
+/// assert_eq!(FrustumMix::default().apply(&back, &a, &b)?, out);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub trait Mixer {
     type Plan: Plan;
     /// Draws every random choice this operation makes on the pair.

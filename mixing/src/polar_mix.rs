@@ -17,6 +17,31 @@ use crate::op::{check_probability, Mixer};
 use crate::scan::{class_indices, gather, where_eq, Scan};
 
 /// PolarMix sampling ranges (defaults: mmdet3d's SemanticKITTI config).
+///
+/// # Example
+///
+/// Swap the right-hand half (yaw in (0, π), i.e. y < 0) and paste B's class-1 points twice:
+/// unrotated and turned a quarter counter-clockwise.
+///
+/// ```
+/// use std::f64::consts::FRAC_PI_2;
+/// use mixing::{Mixer, Paste, PolarMix, PolarMixPlan, Scan, Sector};
+///
+/// let a = Scan::from_xyzi(vec![[1.0, 0.0, 0.0, 0.1], [0.0, -1.0, 0.0, 0.2]]).with_labels(vec![9, 9], None)?;
+/// let b = Scan::from_xyzi(vec![[0.0, -2.0, 0.0, 0.3], [2.0, 0.0, 0.0, 0.4]]).with_labels(vec![9, 1], None)?;
+/// let plan = PolarMixPlan {
+///     swap: Some(Sector { start: 0.0, end: std::f32::consts::PI }),
+///     paste: Some(Paste { classes: vec![1], angles: vec![0.0, FRAC_PI_2] }),
+/// };
+/// let out = PolarMix::default().apply(&plan, &a, &b)?;
+/// // A's left-hand point, B's right-hand point, then the two pasted copies.
+/// assert_eq!(out.xyzi[..3], [a.xyzi[0], b.xyzi[0], b.xyzi[1]]);
+/// assert_eq!(out.semantic, Some(vec![9, 9, 1, 1]));
+/// assert_eq!(out.created_count(), 2);
+/// let [x, y, ..] = out.xyzi[3];
+/// assert!(x.abs() < 1e-6 && (y - 2.0).abs() < 1e-6); // (2, 0) turned to (0, 2)
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PolarMix {

@@ -1,5 +1,5 @@
 //! `experiments augment`: apply one augmentation of the `mixing` crate to a real scan (or mix
-//! two), write the result in the input's own format, and optionally draw it (FRNet paper §3.4,
+//! two), write the result in the input's own format, and optionally draw it (FRNet paper §3.3,
 //! Figs. 5–6).
 //!
 //! Labels are read as raw ids, mapped to training ids for the op (`LabelMap::to_train`) and
@@ -18,7 +18,7 @@ use frnet::data::{io, kitti, load_scan, nuscenes, DataResult, DatasetKind, Label
 use mixing::Scan;
 use serde_json::{json, Value};
 
-use super::GridSize;
+use super::{sibling_labels, GridSize};
 use crate::render;
 use flags::{Op, OpFlags};
 use ops::{Outcome, Setup};
@@ -211,22 +211,8 @@ fn label_files(args: &Args, kind: DatasetKind) -> Result<(Option<PathBuf>, Optio
     }
 }
 
-/// `.../velodyne/N.bin` → `.../labels/N.label`, if that file exists (KITTI layout only).
-fn sibling_labels(kind: DatasetKind, scan: &Path) -> Option<PathBuf> {
-    if matches!(kind, DatasetKind::NuScenes) {
-        return None;
-    }
-    let dir = scan.parent()?;
-    if dir.file_name()? != "velodyne" {
-        return None;
-    }
-    let p = dir.parent()?.join("labels").join(scan.file_stem()?).with_extension("label");
-    p.is_file().then_some(p)
-}
-
 /// Loads a scan and maps its semantic labels to training ids.
 fn load(what: &str, kind: DatasetKind, points: &Path, labels: Option<&Path>, map: &LabelMap) -> Result<Scan> {
-    // DataError's message already holds its I/O cause: flatten it so the cause prints once.
     let mut scan = load_scan(kind, points, labels).map_err(|e| anyhow!("reading {what}: {e}"))?;
     if let Some(sem) = scan.semantic.as_mut() {
         *sem = map.to_train_slice(sem);

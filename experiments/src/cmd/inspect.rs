@@ -9,7 +9,7 @@ use frnet::summary::{summarize, ScanSummary};
 use mixing::{FrustumGrid, SensorProfile};
 use serde_json::json;
 
-use super::GridSize;
+use super::{sibling_labels, GridSize};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Format {
@@ -83,19 +83,6 @@ pub fn run(args: Args) -> Result<()> {
         report.print_text();
     }
     Ok(())
-}
-
-/// `.../velodyne/N.bin` → `.../labels/N.label`, if that file exists.
-fn sibling_labels(kind: DatasetKind, scan: &Path) -> Option<PathBuf> {
-    if matches!(kind, DatasetKind::NuScenes) {
-        return None;
-    }
-    let dir = scan.parent()?;
-    if dir.file_name()? != "velodyne" {
-        return None;
-    }
-    let p = dir.parent()?.join("labels").join(scan.file_stem()?).with_extension("label");
-    p.is_file().then_some(p)
 }
 
 /// What `inspect` found, ready to print as text or JSON.

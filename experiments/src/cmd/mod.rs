@@ -4,7 +4,10 @@ pub mod augment;
 pub mod inspect;
 pub mod synth;
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{bail, Result};
+use frnet::data::DatasetKind;
 
 /// A frustum grid size given as `HxW` on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,6 +37,19 @@ pub fn require_positive(flag: &str, value: usize) -> Result<()> {
         bail!("{flag} must be at least 1");
     }
     Ok(())
+}
+
+/// `.../velodyne/N.bin` → `.../labels/N.label`, if that file exists (KITTI layout only).
+pub fn sibling_labels(kind: DatasetKind, scan: &Path) -> Option<PathBuf> {
+    if matches!(kind, DatasetKind::NuScenes) {
+        return None;
+    }
+    let dir = scan.parent()?;
+    if dir.file_name()? != "velodyne" {
+        return None;
+    }
+    let p = dir.parent()?.join("labels").join(scan.file_stem()?).with_extension("label");
+    p.is_file().then_some(p)
 }
 
 #[cfg(test)]

@@ -24,6 +24,29 @@ pub enum Direction {
 }
 
 /// FrustumMix sampling ranges (defaults: the authors' SemanticKITTI config).
+///
+/// # Example
+///
+/// A vertical mix in two bands of the 64×512 grid: rows 0..32 (the top, with the horizon in
+/// row 6) keep scan A's points, rows 32..64 take scan B's.
+///
+/// ```
+/// use mixing::{Direction, FrustumMix, FrustumMixPlan, GridSpec, Mixer, Scan};
+///
+/// // Each scan: one point on the horizon, one about 22° below it.
+/// let pts = |i: f32| vec![[10.0, 0.0, 0.0, i], [10.0, 0.0, -4.0, i]];
+/// let a = Scan::from_xyzi(pts(0.1)).with_labels(vec![1, 2], None)?;
+/// let b = Scan::from_xyzi(pts(0.9)).with_labels(vec![3, 4], None)?;
+/// let grid = GridSpec::kitti_frustum();
+/// let plan = FrustumMixPlan { grid, direction: Direction::Vertical, areas: 2, offset: 0 };
+/// assert_eq!(plan.cuts()?, [0, 32, 64]);
+/// assert_eq!(plan.region(grid.grid()?.row(10.0, 0.0, -4.0) as usize)?, 1);
+/// let out = FrustumMix::default().apply(&plan, &a, &b)?;
+/// // A's horizon point, then B's low point.
+/// assert_eq!(out.semantic, Some(vec![1, 4]));
+/// assert_eq!(out.xyzi, [a.xyzi[0], b.xyzi[1]]);
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FrustumMix {

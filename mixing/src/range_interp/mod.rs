@@ -1,5 +1,6 @@
-//! RangeInterpolation (FRNet paper §3.4, Fig. 6, Tab. 7): fill empty range-image pixels with
-//! the mean of the points around them, so the 2D branch sees a denser, more coherent image.
+//! RangeInterpolation (FRNet paper §3.3 "Frustum-Range Operators", Fig. 6, Tab. 7): fill
+//! empty range-image pixels with the mean of the points around them, so the 2D branch sees a
+//! denser, more coherent image.
 //!
 //! Every input point is projected onto an H×W grid (eq. (1)) and the nearest one owns its pixel
 //! (the [`RangeImage`](crate::RangeImage) rule: ties go to the lower index). Every input point
@@ -45,6 +46,19 @@ use crate::scan::Scan;
 
 /// The nine windows of the paper's Tab. 7: m rows × n columns around an empty pixel, centre
 /// excluded; `cross` windows use only the centre row and column.
+///
+/// # Example
+///
+/// ```
+/// use mixing::Window;
+///
+/// let w: Window = "cross3x3".parse()?;
+/// assert_eq!(w, Window::Cross3x3);
+/// assert_eq!(w.offsets(), [(-1, 0), (0, -1), (0, 1), (1, 0)]); // up, left, right, down
+/// assert_eq!(w.to_string(), "cross3x3");
+/// assert!("3x7".parse::<Window>().is_err());
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Window {
     W1x3,
@@ -185,6 +199,37 @@ impl<'de> Deserialize<'de> for Window {
 }
 
 /// RangeInterpolation settings. It draws nothing, so the settings are the plan.
+///
+/// # Example
+///
+/// A 1×8 range image has columns of 45°. Two points lie in columns 3 and 5, so the `1x3`
+/// window fills column 4 between them with their mean, labelled by their vote.
+///
+/// ```
+/// use mixing::{GridSpec, RangeInterp, Scan, Transform, Window};
+///
+/// let interp = RangeInterp {
+///     grid: GridSpec { height: 1, width: 8, fov_up_deg: 3.0, fov_down_deg: -25.0 },
+///     window: Window::W1x3,
+///     ..RangeInterp::default() // min_valid 2, threshold 0.6, ignore_label 19
+/// };
+/// let pts = vec![[10.0, 5.0, 0.0, 0.25], [5.0, -10.0, 0.0, 0.75]];
+/// let grid = interp.grid.grid()?;
+/// assert_eq!((grid.project(10.0, 5.0, 0.0).col, grid.project(5.0, -10.0, 0.0).col), (3, 5));
+///
+/// // Both neighbours say class 0: the new point keeps it.
+/// let scan = Scan::from_xyzi(pts.clone()).with_labels(vec![0, 0], None)?;
+/// let out = interp.apply(&interp, &scan)?;
+/// assert_eq!((out.len(), out.created_count()), (3, 1));
+/// assert_eq!(out.xyzi[2], [7.5, -2.5, 0.0, 0.5]);
+/// assert_eq!(grid.project(7.5, -2.5, 0.0).col, 4);
+/// assert_eq!(out.semantic.as_ref().unwrap()[2], 0);
+///
+/// // They disagree: 1 of 2 votes is below 0.6, so the new point gets the ignore label.
+/// let scan = Scan::from_xyzi(pts).with_labels(vec![0, 1], None)?;
+/// assert_eq!(interp.apply(&interp, &scan)?.semantic.unwrap()[2], 19);
+/// # Ok::<(), mixing::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RangeInterp {
