@@ -42,6 +42,8 @@ fn global(c: &mut Criterion, a: &Scan) {
     g.bench_function("scale", |b| b.iter(|| black_box(Scale::default().apply(&sc, a).unwrap())));
     let tr = TranslatePlan { offset: [0.1, -0.05, 0.02] };
     g.bench_function("translate", |b| b.iter(|| black_box(Translate::default().apply(&tr, a).unwrap())));
+    let m = reference::rotation_z(0.7);
+    g.bench_function("reference/rotate_affine", |b| b.iter(|| black_box(reference::affine(&m, a))));
     let ji = JitterPlan { seed: 1, std: [0.01; 3], clip: [-0.05, 0.05] };
     g.bench_function("jitter", |b| b.iter(|| black_box(Jitter::default().apply(&ji, a).unwrap())));
     g.finish();
@@ -99,11 +101,40 @@ fn range_interp(c: &mut Criterion, a: &Scan) {
     g.finish();
 }
 
+/// The authors' whole training pipeline per scan (flip … RangeInterpolation, two scans drawn
+/// from the source and pre-transformed), and their test pipeline: the augmentation cost a
+/// trainer pays per scan, one thread.
+fn pipeline(c: &mut Criterion, a: &Scan, b: &Scan) {
+    use mixing::{Pipeline, PipelineConfig};
+    use rand::SeedableRng;
+    let mut g = c.benchmark_group("pipeline");
+    // The class lists and ignore id are in training ids; these scans carry raw ids, so swap in
+    // the raw equivalents to copy the real workload.
+    let mut train = PipelineConfig::authors_train_kitti();
+    for step in &mut train.steps {
+        match &mut step.op {
+            mixing::Op::InstanceCopy(ic) => ic.classes = reference::KITTI_RAW_COPY_CLASSES.to_vec(),
+            mixing::Op::RangeInterp(ri) => ri.ignore_label = 0,
+            _ => {}
+        }
+    }
+    let train = Pipeline::new(train).unwrap();
+    let source = vec![a.clone(), b.clone()];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    g.bench_function("authors_train_kitti", |x| {
+        x.iter(|| black_box(train.run(&mut rng, a, &source).unwrap()))
+    });
+    let test = Pipeline::new(PipelineConfig::authors_test_kitti()).unwrap();
+    g.bench_function("authors_test_kitti", |x| x.iter(|| black_box(test.run(&mut rng, a, &source).unwrap())));
+    g.finish();
+}
+
 fn all(c: &mut Criterion) {
     let Some((a, b)) = load() else { return };
     global(c, &a);
     mixers(c, &a, &b);
     range_interp(c, &a);
+    pipeline(c, &a, &b);
 }
 
 criterion_group!(benches, all);

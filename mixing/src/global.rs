@@ -48,6 +48,14 @@ impl Default for Flip {
     }
 }
 
+impl Flip {
+    /// Checks the config without a scan (pipelines validate every step up front).
+    pub fn validate(&self) -> Result<()> {
+        check_probability("flip.p_x", self.p_x)?;
+        check_probability("flip.p_y", self.p_y)
+    }
+}
+
 /// Which axes a flip negates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -60,8 +68,7 @@ impl Transform for Flip {
     type Plan = FlipPlan;
     fn sample<R: Rng + ?Sized>(&self, rng: &mut R, scan: &Scan) -> Result<FlipPlan> {
         scan.check_input("scan")?;
-        check_probability("flip.p_x", self.p_x)?;
-        check_probability("flip.p_y", self.p_y)?;
+        self.validate()?;
         // The authors draw the y ("horizontal") flip first.
         let y = rng.random_bool(self.p_y);
         let x = rng.random_bool(self.p_x);
@@ -92,6 +99,12 @@ pub struct Rotate {
 impl Default for Rotate {
     fn default() -> Self {
         Self { range: [-std::f64::consts::PI, std::f64::consts::PI] }
+    }
+}
+
+impl Rotate {
+    pub fn validate(&self) -> Result<()> {
+        check_range("rotate.range", self.range)
     }
 }
 
@@ -140,6 +153,12 @@ impl Default for Scale {
     }
 }
 
+impl Scale {
+    pub fn validate(&self) -> Result<()> {
+        check_range("scale.range", self.range)
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScalePlan {
@@ -175,6 +194,12 @@ pub struct Translate {
 impl Default for Translate {
     fn default() -> Self {
         Self { std: [0.1; 3] }
+    }
+}
+
+impl Translate {
+    pub fn validate(&self) -> Result<()> {
+        self.std.iter().try_for_each(|&s| normal("translate.std", s).map(|_| ()))
     }
 }
 
@@ -224,6 +249,12 @@ impl Default for Jitter {
     }
 }
 
+impl Jitter {
+    pub fn validate(&self) -> Result<()> {
+        check_jitter(&JitterPlan { seed: 0, std: self.std, clip: self.clip }).map(|_| ())
+    }
+}
+
 /// The noise is regenerated from `seed` (ChaCha8), so the plan stays small and replays exactly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -257,14 +288,7 @@ impl Transform for Jitter {
 }
 
 fn check_jitter(plan: &JitterPlan) -> Result<[Normal<f64>; 3]> {
-    let [lo, hi] = plan.clip;
-    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-        return Err(Error::Invalid {
-            key: "jitter.clip",
-            value: format!("{:?}", plan.clip),
-            reason: "must be finite with min <= max",
-        });
-    }
+    check_range("jitter.clip", plan.clip)?;
     Ok([
         normal("jitter.std", plan.std[0])?,
         normal("jitter.std", plan.std[1])?,
@@ -272,15 +296,18 @@ fn check_jitter(plan: &JitterPlan) -> Result<[Normal<f64>; 3]> {
     ])
 }
 
-fn uniform<R: Rng + ?Sized>(rng: &mut R, key: &'static str, [lo, hi]: [f64; 2]) -> Result<f64> {
-    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-        return Err(Error::Invalid {
-            key,
-            value: format!("[{lo}, {hi}]"),
-            reason: "must be finite with min <= max",
-        });
-    }
+fn uniform<R: Rng + ?Sized>(rng: &mut R, key: &'static str, range: [f64; 2]) -> Result<f64> {
+    check_range(key, range)?;
+    let [lo, hi] = range;
     Ok(if lo == hi { lo } else { rng.random_range(lo..hi) })
+}
+
+fn check_range(key: &'static str, [lo, hi]: [f64; 2]) -> Result<()> {
+    if lo.is_finite() && hi.is_finite() && lo <= hi {
+        Ok(())
+    } else {
+        Err(Error::Invalid { key, value: format!("[{lo}, {hi}]"), reason: "must be finite with min <= max" })
+    }
 }
 
 fn normal(key: &'static str, std: f64) -> Result<Normal<f64>> {

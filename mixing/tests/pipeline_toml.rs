@@ -99,6 +99,7 @@ fn presets_round_trip_through_toml() {
         PipelineConfig::authors_train_nuscenes(),
         PipelineConfig::authors_test_kitti(),
         PipelineConfig::authors_test_nuscenes(),
+        PipelineConfig::lasermix_view(),
     ] {
         let text = toml::to_string(&config).unwrap();
         assert_eq!(parse(&text).unwrap(), config, "{text}");

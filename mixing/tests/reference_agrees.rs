@@ -89,3 +89,28 @@ fn range_interp_matches_reference_for_all_windows() {
         }
     }
 }
+
+#[test]
+fn global_transforms_match_a_homogeneous_matrix() {
+    use mixing::{Flip, FlipPlan, Rotate, RotatePlan, Scale, ScalePlan, Translate, TranslatePlan};
+    let Some((a, _)) = real_pair() else { return };
+    let id = |d: [f64; 3], t: [f64; 3]| {
+        [[d[0], 0.0, 0.0, t[0]], [0.0, d[1], 0.0, t[1]], [0.0, 0.0, d[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+    };
+    let cases = [
+        (Flip::default().apply(&FlipPlan { x: true, y: true }, &a).unwrap(), id([-1.0, -1.0, 1.0], [0.0; 3])),
+        (Rotate::default().apply(&RotatePlan { angle: 0.7 }, &a).unwrap(), reference::rotation_z(0.7)),
+        (Scale::default().apply(&ScalePlan { factor: 1.03 }, &a).unwrap(), id([1.03; 3], [0.0; 3])),
+        (
+            Translate::default().apply(&TranslatePlan { offset: [0.1, -0.05, 0.02] }, &a).unwrap(),
+            id([1.0; 3], [0.1, -0.05, 0.02]),
+        ),
+    ];
+    for (k, (ours, m)) in cases.iter().enumerate() {
+        let theirs = reference::affine(m, &a);
+        let close =
+            ours.xyzi.iter().zip(&theirs.xyzi).all(|(p, q)| (0..4).all(|c| (p[c] - q[c]).abs() <= 1e-5));
+        assert!(close, "case {k}");
+        assert_eq!((&ours.semantic, &ours.instance), (&a.semantic, &a.instance));
+    }
+}

@@ -9,6 +9,27 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 
 use mixing::{Direction, FrustumMixPlan, InstanceCopyPlan, LaserMixPlan, PolarMixPlan, RangeInterp, Scan};
 
+/// Global transforms the textbook way: one 4×4 homogeneous matrix (f64) applied to every
+/// point. `m` is row-major and acts on column vectors (x, y, z, 1).
+pub fn affine(m: &[[f64; 4]; 4], scan: &Scan) -> Scan {
+    let mut out = scan.clone();
+    for p in &mut out.xyzi {
+        let v = [p[0] as f64, p[1] as f64, p[2] as f64, 1.0];
+        let mut r = [0.0; 3];
+        for (k, rk) in r.iter_mut().enumerate() {
+            *rk = (0..4).map(|j| m[k][j] * v[j]).sum();
+        }
+        p[..3].iter_mut().zip(r).for_each(|(o, v)| *o = v as f32);
+    }
+    out
+}
+
+/// The matrix of a counter-clockwise rotation about z by `angle`.
+pub fn rotation_z(angle: f64) -> [[f64; 4]; 4] {
+    let (s, c) = angle.sin_cos();
+    [[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+}
+
 /// numpy's `linspace(0, len, n + 1).astype(int)`.
 fn cuts(len: usize, n: usize) -> Vec<usize> {
     let step = len as f64 / n as f64;

@@ -165,17 +165,11 @@ impl Op {
     /// RangeInterpolation's own plan checks decide what a valid choice is.
     pub fn validate(&self) -> Result<()> {
         match self {
-            Op::Flip(f) => {
-                check_probability("flip.p_x", f.p_x)?;
-                check_probability("flip.p_y", f.p_y)
-            }
-            Op::Rotate(r) => check_range("rotate.range", r.range),
-            Op::Scale(s) => check_range("scale.range", s.range),
-            Op::Translate(t) => t.std.iter().try_for_each(|&s| check_std("translate.std", s)),
-            Op::Jitter(j) => {
-                j.std.iter().try_for_each(|&s| check_std("jitter.std", s))?;
-                check_range("jitter.clip", j.clip)
-            }
+            Op::Flip(f) => f.validate(),
+            Op::Rotate(r) => r.validate(),
+            Op::Scale(s) => s.validate(),
+            Op::Translate(t) => t.validate(),
+            Op::Jitter(j) => j.validate(),
             Op::FrustumMix(m) => {
                 m.grid.grid()?;
                 check_probability("frustum_mix.vertical_p", m.vertical_p)?;
@@ -458,22 +452,6 @@ fn load<S: ScanSource + ?Sized>(source: &S, index: usize) -> Result<Scan> {
         return Err(Error::Source { index, message: format!("out of range for a source of {len} scans") });
     }
     source.load(index).map_err(|message| Error::Source { index, message })
-}
-
-fn check_range(key: &'static str, [lo, hi]: [f64; 2]) -> Result<()> {
-    if lo.is_finite() && hi.is_finite() && lo <= hi {
-        Ok(())
-    } else {
-        Err(Error::Invalid { key, value: format!("[{lo}, {hi}]"), reason: "must be finite with min <= max" })
-    }
-}
-
-fn check_std(key: &'static str, std: f64) -> Result<()> {
-    if std.is_finite() && std >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::Invalid { key, value: std.to_string(), reason: "must be finite and >= 0" })
-    }
 }
 
 fn check_nonempty(key: &'static str, choices: &[usize]) -> Result<()> {

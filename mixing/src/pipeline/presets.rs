@@ -32,6 +32,20 @@ impl PipelineConfig {
     pub fn authors_test_nuscenes() -> Self {
         Self { steps: vec![Step::new(authors_interp(GridSpec::nuscenes_range(), 16))] }
     }
+
+    /// The LaserMix mean-teacher's view of a scan (design doc §11, LM unsup pipeline): flip
+    /// 0.5 / 0.5, rotate U[−π/4, π/4], scale U[0.95, 1.05], translate σ 0.1. Teacher and
+    /// student see the same augmented scan; the mixing itself is the loop's job.
+    pub fn lasermix_view() -> Self {
+        Self {
+            steps: vec![
+                Step::new(Flip { p_x: 0.5, p_y: 0.5 }),
+                Step::new(Rotate { range: [-PI / 4.0, PI / 4.0] }),
+                Step::new(Scale { range: [0.95, 1.05] }),
+                Step::new(Translate { std: [0.1; 3] }),
+            ],
+        }
+    }
 }
 
 fn authors_train(frustum: GridSpec, classes: &[u32], range: GridSpec, ignore_label: u32) -> PipelineConfig {

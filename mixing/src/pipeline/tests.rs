@@ -273,6 +273,18 @@ fn nuscenes_presets_run() {
 }
 
 #[test]
+fn lasermix_view_rotates_within_45_degrees() {
+    let input = scan(4, 50);
+    let pipeline = Pipeline::new(PipelineConfig::lasermix_view()).unwrap();
+    for seed in 0..50 {
+        let (plan, out) = pipeline.run(&mut rng(seed), &input, &source()).unwrap();
+        let StepPlan::Rotate(r) = &plan.steps[1] else { panic!("{plan:?}") };
+        assert!(r.angle.abs() <= std::f64::consts::FRAC_PI_4, "{}", r.angle);
+        assert_eq!((out.len(), &out.semantic), (input.len(), &input.semantic));
+    }
+}
+
+#[test]
 fn new_names_the_bad_step_and_key() {
     let bad = |edit: fn(&mut PipelineConfig)| {
         let mut config = PipelineConfig::authors_train_kitti();
