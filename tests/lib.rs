@@ -64,3 +64,28 @@ pub fn run_fails(args: &[&str]) -> String {
     assert_eq!(stdout, "", "experiments {args:?} printed to stdout");
     line.to_string()
 }
+
+/// A path as the `&str` argument the binary takes.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `(velodyne/N.bin, labels/N.label)` of the SemanticKITTI sample.
+pub fn frame(data: &Path, n: u32) -> (PathBuf, PathBuf) {
+    let seq = data.join("semantickitti-sample/sequences/00");
+    (seq.join(format!("velodyne/{n:06}.bin")), seq.join(format!("labels/{n:06}.label")))
+}
+
+/// An integer field of a `--json` report.
+pub fn count(v: &serde_json::Value, key: &str) -> usize {
+    v[key].as_u64().unwrap_or_else(|| panic!("{key} missing in {v}")) as usize
+}
+
+/// Width and height from a PNG's IHDR chunk, after checking the signature.
+pub fn png_size(bytes: &[u8]) -> (u32, u32) {
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
+    assert_eq!(&bytes[8..16], b"\0\0\0\x0dIHDR", "IHDR must come first");
+    let be = |k: usize| u32::from_be_bytes(bytes[k..k + 4].try_into().unwrap());
+    assert_eq!((bytes[24], bytes[25]), (8, 2), "8-bit RGB");
+    (be(16), be(20))
+}

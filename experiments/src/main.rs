@@ -33,7 +33,7 @@ enum Command {
     Synth(cmd::synth::Args),
     /// Print point count, bounds, class histogram and frustum statistics of one scan.
     Inspect(cmd::inspect::Args),
-    /// Apply one augmentation (flip ... range_interp) to a scan, or mix two; optionally draw it.
+    /// Apply one augmentation (flip ... range_interp) or a whole pipeline to a scan; optionally draw it.
     Augment(Box<cmd::augment::Args>),
 }
 

@@ -114,3 +114,42 @@ fn global_transforms_match_a_homogeneous_matrix() {
         assert_eq!((&ours.semantic, &ours.instance), (&a.semantic, &a.instance));
     }
 }
+
+/// The nuScenes sample (x, y, z, intensity, ring per point, no labels): extra channels are
+/// averaged like coordinates, and the mixers carry them with their points.
+#[test]
+fn nuscenes_ring_channel_travels_and_is_interpolated() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(
+        "../../shared/data/nuscenes-sample/n015-2018-07-24-11-22-45+0800__LIDAR_TOP__1532402927647951.pcd.bin",
+    );
+    let Ok(raw) = std::fs::read(&path) else {
+        eprintln!("skipping: {} not found", path.display());
+        return;
+    };
+    let f: Vec<f32> = raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+    let mut scan = Scan::from_xyzi(f.chunks_exact(5).map(|r| [r[0], r[1], r[2], r[3]]).collect());
+    scan.extra_names = vec!["ring".into()];
+    scan.extra = f.chunks_exact(5).map(|r| r[4]).collect();
+    for window in [Window::W1x3, Window::Cross3x3, Window::W5x5] {
+        let plan =
+            RangeInterp { grid: GridSpec::nuscenes_range(), window, ignore_label: 16, ..Default::default() };
+        let ours = RangeInterp::default().apply(&plan, &scan).unwrap();
+        assert!(ours.len() > scan.len() && ours.semantic.is_none());
+        assert_eq!(
+            serde_json::to_vec(&ours).unwrap(),
+            serde_json::to_vec(&reference::range_interp(&plan, &scan)).unwrap()
+        );
+    }
+    let mut other = scan.clone();
+    other.extra.iter_mut().for_each(|r| *r += 100.0); // tag B's rows
+    let plan = FrustumMixPlan {
+        grid: GridSpec::nuscenes_frustum(),
+        direction: Direction::Vertical,
+        areas: 4,
+        offset: 0,
+    };
+    let out = FrustumMix::default().apply(&plan, &scan, &other).unwrap();
+    assert_eq!(bytes(&out), bytes(&reference::frustum_mix(&plan, &scan, &other)));
+    let from_b = out.extra.iter().filter(|&&r| r >= 100.0).count();
+    assert!(from_b > 0 && from_b < out.len(), "both scans contribute rows, rings tagged");
+}

@@ -6,29 +6,15 @@
 
 use std::collections::HashMap;
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use e2e::{run, run_fails, run_json, shared_data};
+use e2e::{count, frame, png_size, run, run_fails, run_json, s, shared_data};
 use frnet::data::{kitti, load_scan, DatasetKind, LabelMap};
 use mixing::{FrustumGrid, Scan, SensorProfile};
 use serde_json::Value;
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// `(velodyne/N.bin, labels/N.label)` of the SemanticKITTI sample.
-fn frame(data: &Path, n: u32) -> (PathBuf, PathBuf) {
-    let seq = data.join("semantickitti-sample/sequences/00");
-    (seq.join(format!("velodyne/{n:06}.bin")), seq.join(format!("labels/{n:06}.label")))
-}
-
 fn u32s(path: &Path) -> Vec<u32> {
     fs::read(path).unwrap().chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap())).collect()
-}
-
-fn count(v: &Value, key: &str) -> usize {
-    v[key].as_u64().unwrap_or_else(|| panic!("{key} missing in {v}")) as usize
 }
 
 /// One `key: value` map section of the SK-API yaml (`learning_map`, `learning_map_inv`).
@@ -270,15 +256,6 @@ fn a_logged_plan_replays_byte_for_byte() {
     let e = run_fails(&["augment", "--op", "scale", "--plan", s(&whole), "--input", s(&a), "--out", s(&ob3)]);
     assert!(e.contains("whole.json") && e.contains("rotate"), "{e}");
     assert!(!ob3.exists());
-}
-
-/// Width and height from a PNG's IHDR chunk, after checking the signature.
-fn png_size(bytes: &[u8]) -> (u32, u32) {
-    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
-    assert_eq!(&bytes[8..16], b"\0\0\0\x0dIHDR", "IHDR must come first");
-    let be = |k: usize| u32::from_be_bytes(bytes[k..k + 4].try_into().unwrap());
-    assert_eq!((bytes[24], bytes[25]), (8, 2), "8-bit RGB");
-    (be(16), be(20))
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! `experiments augment`: apply one augmentation of the `mixing` crate to a real scan (or mix
-//! two), write the result in the input's own format, and optionally draw it (FRNet paper §3.3,
-//! Figs. 5–6).
+//! two), or a whole `mixing::Pipeline` (`--pipeline`, see [`pipeline`]), write the result in the
+//! input's own format, and optionally draw it (FRNet paper §3.3, Figs. 5–6).
 //!
 //! Labels are read as raw ids, mapped to training ids for the op (`LabelMap::to_train`) and
 //! written back as raw ids (`to_raw`; ignore becomes the dataset's unlabeled id 0), so the
@@ -9,6 +9,7 @@
 
 mod flags;
 mod ops;
+mod pipeline;
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -25,26 +26,36 @@ use ops::{Outcome, Setup};
 
 #[derive(Debug, clap::Args)]
 #[command(
+    group(clap::ArgGroup::new("mode").required(true).args(["op", "pipeline"])),
     after_help = "Op flags left out are drawn from --seed; with all of an op's flags given the plan is \
     fixed. --json prints {op, plan, points_in, points_other, points_out, points_added, ...}; its `plan` \
-    replays exactly with --plan."
+    replays exactly with --plan (with --pipeline: together with the same --pipeline and --other list)."
 )]
 pub struct Args {
-    /// The augmentation.
+    /// The augmentation (or run a whole pipeline with --pipeline).
     #[arg(long, value_enum)]
-    op: Op,
+    op: Option<Op>,
+    /// Run a pipeline instead of one op: a TOML `mixing::PipelineConfig` file (`[[steps]]` tables,
+    /// `op = "flip"` ...), or a preset of --dataset: authors-train, authors-test (FRNet's train /
+    /// test pipelines; on POSS the KITTI ones on POSS grids, ignore id and classes),
+    /// lasermix-view. Its mixer steps draw their second scan from the --other scans only: scan A
+    /// is not added to that source. Op flags do not apply; the steps' settings are the config's.
+    #[arg(long, value_name = "FILE.toml|PRESET")]
+    pipeline: Option<PathBuf>,
     /// Scan A: a KITTI-layout `.bin` (SemanticKITTI, SemanticPOSS) or a nuScenes `.pcd.bin`.
     #[arg(long, value_name = "A.bin")]
     input: PathBuf,
     /// Labels of A. For `.../velodyne/N.bin`, `.../labels/N.label` is used when it exists.
     #[arg(long, value_name = "A.label")]
     labels: Option<PathBuf>,
-    /// Scan B, mixed into A (mixers only; same dataset as A).
+    /// Scan B, mixed into A (mixers only; same dataset as A). With --pipeline it may be repeated:
+    /// the scans its mixer steps draw from (A itself is not among them).
     #[arg(long, value_name = "B.bin")]
-    other: Option<PathBuf>,
-    /// Labels of B: required when A has labels, as mixing needs both or neither.
+    other: Vec<PathBuf>,
+    /// Labels of B: required when A has labels, as mixing needs both or neither. With several
+    /// --other, one per --other in the same order (or none, to use the files beside them).
     #[arg(long, value_name = "B.label")]
-    other_labels: Option<PathBuf>,
+    other_labels: Vec<PathBuf>,
     /// Do not look for label files beside the scans.
     #[arg(long)]
     no_labels: bool,
@@ -53,14 +64,15 @@ pub struct Args {
     #[arg(long, value_name = "NAME", value_parser = parse_dataset)]
     dataset: Option<DatasetKind>,
     /// Grid as HxW: frustum_mix's frustum grid (default KITTI 64x512, nuScenes 32x480, POSS
-    /// 40x480), range_interp's range grid (64x2048, 32x1920, 40x1920), and the PNG's grid.
+    /// 40x480), range_interp's range grid (64x2048, 32x1920, 40x1920), and the PNG's grid. With
+    /// --pipeline only the PNG's grid (the steps' grids are the config's).
     #[arg(long, value_name = "HxW")]
     grid: Option<GridSize>,
     /// Seed of every random choice (ChaCha8); 0 when absent.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
     /// Replay a plan exactly: a JSON file holding the `plan` of an earlier --json output (or
-    /// that whole output).
+    /// that whole output). A pipeline's plan needs the same --pipeline and --other list.
     #[arg(long, value_name = "FILE.json")]
     plan: Option<PathBuf>,
     /// Output points, in the input's format.
@@ -85,31 +97,20 @@ fn parse_dataset(s: &str) -> Result<DatasetKind, String> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let op = args.op;
-    let replay = args.plan.as_deref().map(|p| read_plan(p, op)).transpose()?;
+    let op = match (args.op, &args.pipeline) {
+        (Some(op), None) => op,
+        (None, Some(spec)) => return pipeline::run(&args, spec),
+        _ => bail!("give exactly one of --op OP and --pipeline FILE.toml"),
+    };
+    let replay = args.plan.as_deref().map(|p| read_plan(p, op.name(), &format!("--op {op}"))).transpose()?;
     args.flags.check_for(op, replay.is_some())?;
-    check_args(&args, replay.is_some())?;
-    let kind = args.dataset.unwrap_or_else(|| DatasetKind::guess_from_path(&args.input));
-    if let (Some(other), None) = (&args.other, args.dataset) {
-        let k = DatasetKind::guess_from_path(other);
-        if k != kind {
-            bail!("--other {}: looks like a {k} scan but --input is {kind}; give --dataset", other.display());
-        }
-    }
-    let (labels_a, labels_b) = label_files(&args, kind)?;
-    if args.out_labels.is_some() && labels_a.is_none() {
-        bail!("--out-labels: the input has no labels (give --labels)");
-    }
-    if op == Op::InstanceCopy && labels_a.is_none() {
+    check_args(&args, op, replay.is_some())?;
+    let kind = dataset_kind(&args)?;
+    let inputs = load_inputs(&args, kind)?;
+    if op == Op::InstanceCopy && inputs.a.semantic.is_none() {
         bail!("--op instance_copy copies points by class and needs --labels and --other-labels");
     }
-
-    let map = kind.label_map();
-    let a = load("scan A", kind, &args.input, labels_a.as_deref(), map)?;
-    let b = match &args.other {
-        Some(p) => Some(load("scan B", kind, p, labels_b.as_deref(), map)?),
-        None => None,
-    };
+    let (a, b) = (&inputs.a, inputs.others.first());
     let plan_file = args.plan.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
     let setup = Setup {
         kind,
@@ -117,58 +118,129 @@ pub fn run(args: Args) -> Result<()> {
         seed: args.seed.unwrap_or(0),
         replay: replay.as_ref().map(|v| (v, plan_file.as_str())),
     };
-    let outcome = ops::execute(op, &args.flags, &setup, &a, b.as_ref())?;
+    let outcome = ops::execute(op, &args.flags, &setup, a, b)?;
     outcome.scan.validate().with_context(|| format!("{op} produced an invalid scan"))?;
+    finish(&args, &inputs, &outcome, None)
+}
 
-    let written = write_outputs(&args, kind, map, &a, &outcome)?;
-    let out = &outcome.scan;
+/// Scan A and the `--other` scans, labels as training ids.
+struct Inputs {
+    kind: DatasetKind,
+    a: Scan,
+    others: Vec<Scan>,
+}
+
+/// `--dataset`, or the one guessed from `--input`, which every `--other` must share.
+fn dataset_kind(args: &Args) -> Result<DatasetKind> {
+    let kind = args.dataset.unwrap_or_else(|| DatasetKind::guess_from_path(&args.input));
+    if args.dataset.is_none() {
+        for other in &args.other {
+            let k = DatasetKind::guess_from_path(other);
+            if k != kind {
+                bail!(
+                    "--other {}: looks like a {k} scan but --input is {kind}; give --dataset",
+                    other.display()
+                );
+            }
+        }
+    }
+    Ok(kind)
+}
+
+/// Finds the label files and loads A and the `--other` scans.
+fn load_inputs(args: &Args, kind: DatasetKind) -> Result<Inputs> {
+    let (labels_a, labels_others) = label_files(args, kind)?;
+    if args.out_labels.is_some() && labels_a.is_none() {
+        bail!("--out-labels: the input has no labels (give --labels)");
+    }
+    let map = kind.label_map();
+    let a = load("scan A", kind, &args.input, labels_a.as_deref(), map)?;
+    let one = args.other.len() == 1;
+    let others = (args.other.iter().zip(&labels_others).enumerate())
+        .map(|(i, (p, l))| {
+            let what = if one { "scan B".to_string() } else { format!("other scan {i}") };
+            load(&what, kind, p, l.as_deref(), map)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Inputs { kind, a, others })
+}
+
+/// Writes the outputs and prints the summary, as text or `--json`; `pipeline` names the
+/// `--pipeline` run (its JSON `op` is "pipeline") and its steps as text.
+fn finish(args: &Args, inputs: &Inputs, o: &Outcome, pipeline: Option<(&str, String)>) -> Result<()> {
+    let (kind, a) = (inputs.kind, &inputs.a);
+    let written = write_outputs(args, kind, kind.label_map(), a, o)?;
+    let out = &o.scan;
+    let counts: Vec<usize> = inputs.others.iter().map(Scan::len).collect();
+    let op = args.op.map_or("pipeline", Op::name);
     if args.json {
-        let report = json!({
-            "op": op.name(),
+        let mut report = json!({
+            "op": op,
             "dataset": kind.name(),
-            "plan": outcome.plan,
+            "plan": o.plan,
             "points_in": a.len(),
-            "points_other": b.as_ref().map(Scan::len),
+            "points_other": if pipeline.is_some() { json!(counts) } else { json!(counts.first()) },
             "points_out": out.len(),
             "points_added": out.created_count(),
             "written": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
+        if let Some((name, _)) = &pipeline {
+            report["pipeline"] = json!(name);
+        }
         println!("{report}");
     } else {
-        let inputs = match &b {
-            Some(b) => format!("{} + {}", a.len(), b.len()),
-            None => a.len().to_string(),
+        let list = |c: &[usize], sep| c.iter().map(usize::to_string).collect::<Vec<_>>().join(sep);
+        let (title, inputs) = match &pipeline {
+            Some((name, _)) if counts.is_empty() => (format!("pipeline {name}"), a.len().to_string()),
+            Some((name, _)) => {
+                (format!("pipeline {name}"), format!("{} (others {})", a.len(), list(&counts, ", ")))
+            }
+            None => (op.to_string(), list(&[&[a.len()], &counts[..]].concat(), " + ")),
         };
-        println!("{op} ({kind}): {inputs} points in, {} out, {} created", out.len(), out.created_count());
-        println!("plan    {}", outcome.plan);
+        println!("{title} ({kind}): {inputs} points in, {} out, {} created", out.len(), out.created_count());
+        if let Some((_, steps)) = &pipeline {
+            println!("steps   {steps}");
+        }
+        println!("plan    {}", o.plan);
         let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
         println!("wrote   {}", names.join(", "));
     }
     Ok(())
 }
 
-/// Checks the flags that do not depend on the files.
-fn check_args(args: &Args, replay: bool) -> Result<()> {
-    let op = args.op;
-    if replay && args.seed.is_some() {
-        bail!("--seed has no effect with --plan, which fixes every random choice");
-    }
+/// Checks the flags of an `--op` run that do not depend on the files.
+fn check_args(args: &Args, op: Op, replay: bool) -> Result<()> {
+    check_common(args, replay)?;
     if replay && args.grid.is_some() && op.plan_has_grid() {
         bail!("--grid cannot be combined with --plan: the {op} plan fixes its grid");
     }
-    if op.is_mixer() && args.other.is_none() {
+    if op.is_mixer() && args.other.is_empty() {
         bail!("--op {op} mixes two scans: give scan B with --other");
+    }
+    if op.is_mixer() && args.other.len() > 1 {
+        bail!(
+            "--op {op} mixes two scans: give one --other, not {} (several are for --pipeline)",
+            args.other.len()
+        );
     }
     if !op.is_mixer() {
         if let Some(flag) =
-            [("--other", args.other.is_some()), ("--other-labels", args.other_labels.is_some())]
+            [("--other", !args.other.is_empty()), ("--other-labels", !args.other_labels.is_empty())]
                 .into_iter()
                 .find_map(|(f, set)| set.then_some(f))
         {
             bail!("{flag} does not apply to --op {op}, which transforms one scan");
         }
     }
-    if args.no_labels && (args.labels.is_some() || args.other_labels.is_some()) {
+    Ok(())
+}
+
+/// Checks of both modes that do not depend on the files.
+fn check_common(args: &Args, replay: bool) -> Result<()> {
+    if replay && args.seed.is_some() {
+        bail!("--seed has no effect with --plan, which fixes every random choice");
+    }
+    if args.no_labels && (args.labels.is_some() || !args.other_labels.is_empty()) {
         bail!("--no-labels conflicts with --labels / --other-labels");
     }
     let outs = [
@@ -186,29 +258,40 @@ fn check_args(args: &Args, replay: bool) -> Result<()> {
     Ok(())
 }
 
-/// Label files of A and B: given, or found beside KITTI-layout scans; both or neither.
-fn label_files(args: &Args, kind: DatasetKind) -> Result<(Option<PathBuf>, Option<PathBuf>)> {
+/// Label files of A and of each `--other` scan: given, or found beside KITTI-layout scans; all
+/// or none.
+fn label_files(args: &Args, kind: DatasetKind) -> Result<(Option<PathBuf>, Vec<Option<PathBuf>>)> {
+    let n = args.other.len();
     if args.no_labels {
-        return Ok((None, None));
+        return Ok((None, vec![None; n]));
+    }
+    if !args.other_labels.is_empty() && args.other_labels.len() != n {
+        bail!(
+            "--other-labels: given {} times for {n} --other scans; give one per --other, in the same order",
+            args.other_labels.len()
+        );
     }
     let a = args.labels.clone().or_else(|| sibling_labels(kind, &args.input));
-    let Some(other) = &args.other else { return Ok((a, None)) };
-    let b = args.other_labels.clone().or_else(|| sibling_labels(kind, other));
-    match (&a, &b) {
-        (Some(la), None) => bail!(
-            "--other-labels: scan A has labels ({}) but scan B {} has none; give --other-labels, or \
-             --no-labels to mix points only",
-            la.display(),
-            other.display()
-        ),
-        (None, Some(lb)) => bail!(
-            "--labels: scan B has labels ({}) but scan A {} has none; give --labels, or --no-labels \
-             to mix points only",
-            lb.display(),
-            args.input.display()
-        ),
-        _ => Ok((a, b)),
+    let mut others = Vec::with_capacity(n);
+    for (i, other) in args.other.iter().enumerate() {
+        let b = args.other_labels.get(i).cloned().or_else(|| sibling_labels(kind, other));
+        match (&a, &b) {
+            (Some(la), None) => bail!(
+                "--other-labels: scan A has labels ({}) but scan B {} has none; give --other-labels, or \
+                 --no-labels to mix points only",
+                la.display(),
+                other.display()
+            ),
+            (None, Some(lb)) => bail!(
+                "--labels: scan B has labels ({}) but scan A {} has none; give --labels, or --no-labels \
+                 to mix points only",
+                lb.display(),
+                args.input.display()
+            ),
+            _ => others.push(b),
+        }
     }
+    Ok((a, others))
 }
 
 /// Loads a scan and maps its semantic labels to training ids.
@@ -220,14 +303,15 @@ fn load(what: &str, kind: DatasetKind, points: &Path, labels: Option<&Path>, map
     Ok(scan)
 }
 
-/// The `--plan` file's plan: the file itself, or the `plan` of a whole `--json` output.
-fn read_plan(path: &Path, op: Op) -> Result<Value> {
+/// The `--plan` file's plan: the file itself, or the `plan` of a whole `--json` output, whose
+/// `op` must be `op` (`mode` names the run in the error: `--op flip`, `--pipeline`).
+fn read_plan(path: &Path, op: &str, mode: &str) -> Result<Value> {
     let text = fs::read_to_string(path).with_context(|| format!("--plan {}", path.display()))?;
     let v: Value =
         serde_json::from_str(&text).with_context(|| format!("--plan {}: not JSON", path.display()))?;
     if let (Some(o), Some(plan)) = (v.get("op"), v.get("plan")) {
-        if o != op.name() {
-            bail!("--plan {}: holds a plan of {o}, not of --op {op}", path.display());
+        if o != op {
+            bail!("--plan {}: holds a plan of {o}, not of {mode}", path.display());
         }
         return Ok(plan.clone());
     }

@@ -1,4 +1,5 @@
-//! The flags of `augment`'s ten operations and which op each belongs to.
+//! The flags of `augment`'s ten operations and which op each belongs to (none applies to
+//! `--pipeline`).
 
 use std::fmt;
 
@@ -204,6 +205,18 @@ impl OpFlags {
         }
         Ok(())
     }
+
+    /// Fails on any op flag: a `--pipeline` run takes every step's settings from its config.
+    pub fn reject_all(&self) -> Result<()> {
+        if let Some((flag, ops)) = self.given().first() {
+            let names: Vec<&str> = ops.iter().map(|o| o.name()).collect();
+            bail!(
+                "{flag} is a flag of --op {}; with --pipeline the steps' settings come from the pipeline",
+                names.join(", ")
+            );
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -220,5 +233,8 @@ mod tests {
         let e = f.check_for(Op::FrustumMix, true).unwrap_err().to_string();
         assert!(e.contains("--plan"), "{e}");
         OpFlags::default().check_for(Op::Flip, true).unwrap();
+        OpFlags::default().reject_all().unwrap();
+        let e = f.reject_all().unwrap_err().to_string();
+        assert!(e.starts_with("--areas is a flag of --op frustum_mix, laser_mix; with --pipeline"), "{e}");
     }
 }

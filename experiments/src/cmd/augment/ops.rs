@@ -66,7 +66,8 @@ fn polar_classes(kind: DatasetKind) -> Vec<u32> {
     }
 }
 
-fn instance_classes(kind: DatasetKind) -> Vec<u32> {
+/// InstanceCopy's classes per dataset: the authors' KITTI and nuScenes lists, our POSS one.
+pub fn instance_classes(kind: DatasetKind) -> Vec<u32> {
     match kind {
         DatasetKind::SemanticKitti | DatasetKind::ScribbleKitti => KITTI_CLASSES.to_vec(),
         DatasetKind::NuScenes => NUSCENES_CLASSES.to_vec(),
