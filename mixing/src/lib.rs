@@ -51,7 +51,8 @@ pub use instance_copy::{InstanceCopy, InstanceCopyPlan};
 pub use laser_mix::{LaserMix, LaserMixPlan};
 pub use op::{GridSpec, Mixer, Plan, Transform};
 pub use pipeline::{
-    MixPlan, Op, OpKind, Pipeline, PipelineConfig, PipelineError, PipelinePlan, ScanSource, Step, StepPlan,
+    sample_rng, MixPlan, Op, OpKind, Pipeline, PipelineConfig, PipelineError, PipelinePlan, ScanSource, Step,
+    StepPlan,
 };
 pub use polar_mix::{Paste, PolarMix, PolarMixPlan, Sector};
 pub use projection::{Cell, FrustumGrid, FrustumStats};

@@ -359,6 +359,19 @@ impl Pipeline {
         Ok((PipelinePlan { steps: plans }, current))
     }
 
+    /// Runs on sample `index` of an epoch with the random stream `(seed, index)` of ChaCha8:
+    /// every sample gets its own independent stream, so a trainer that augments a batch on
+    /// several threads, in any order, gets the same scans as one that goes one by one.
+    pub fn run_sample<S: ScanSource + ?Sized>(
+        &self,
+        seed: u64,
+        index: u64,
+        scan: &Scan,
+        source: &S,
+    ) -> Result<(PipelinePlan, Scan), PipelineError> {
+        self.run(&mut sample_rng(seed, index), scan, source)
+    }
+
     /// Replays a plan of this pipeline; checks that its steps are this pipeline's steps.
     pub fn apply<S: ScanSource + ?Sized>(
         &self,
@@ -428,6 +441,14 @@ impl Pipeline {
         let (mix, out) = mixer.run(rng, scan, &other)?;
         Ok((wrap(MixPlan { index, pre, mix }), out))
     }
+}
+
+/// The random stream of sample `index` under `seed`: ChaCha8 seeded from `seed`, stream `index`.
+pub fn sample_rng(seed: u64, index: u64) -> rand_chacha::ChaCha8Rng {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index);
+    rng
 }
 
 /// The step gate: always one draw, whatever `p` (see the module docs).

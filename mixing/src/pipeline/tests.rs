@@ -363,3 +363,21 @@ fn names_agree_with_serde() {
     let e = serde_json::from_str::<StepPlan>(r#"{"op":"skipped","of":"flip","x":true}"#).unwrap_err();
     assert!(e.to_string().contains("unknown field `x`"), "{e}");
 }
+
+#[test]
+fn samples_have_independent_streams_whatever_the_order() {
+    let pipeline = Pipeline::new(PipelineConfig::authors_train_kitti()).unwrap();
+    let inputs: Vec<Scan> = (0..4).map(|k| scan(20 + k, 200)).collect();
+    let forward: Vec<_> =
+        (0..4).map(|i| pipeline.run_sample(7, i as u64, &inputs[i], &source()).unwrap()).collect();
+    let backward: Vec<_> =
+        (0..4).rev().map(|i| pipeline.run_sample(7, i as u64, &inputs[i], &source()).unwrap()).collect();
+    for (i, f) in forward.iter().enumerate() {
+        assert_eq!(f, &backward[3 - i], "sample {i}");
+    }
+    // Streams differ between samples and seeds.
+    let (p0, _) = pipeline.run_sample(7, 0, &inputs[0], &source()).unwrap();
+    let (p1, _) = pipeline.run_sample(7, 1, &inputs[0], &source()).unwrap();
+    let (q0, _) = pipeline.run_sample(8, 0, &inputs[0], &source()).unwrap();
+    assert!(p0 != p1 && p0 != q0);
+}
