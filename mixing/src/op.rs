@@ -158,8 +158,14 @@ pub(crate) fn choose<R: Rng + ?Sized, T: Copy + std::fmt::Debug>(
     key: &'static str,
     choices: &[T],
 ) -> Result<T> {
+    check_choices(key, choices)?;
+    Ok(choices[rng.random_range(0..choices.len())])
+}
+
+/// Checks that a choice list such as `areas = [3, 4, 5, 6]` is not empty.
+pub(crate) fn check_choices<T>(key: &'static str, choices: &[T]) -> Result<()> {
     if choices.is_empty() {
         return Err(Error::Invalid { key, value: "[]".into(), reason: "needs at least one choice" });
     }
-    Ok(choices[rng.random_range(0..choices.len())])
+    Ok(())
 }

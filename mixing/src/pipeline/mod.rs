@@ -85,7 +85,7 @@ use crate::frustum_mix::{Direction, FrustumMix, FrustumMixPlan};
 use crate::global::{Flip, Jitter, Rotate, Scale, Translate};
 use crate::instance_copy::InstanceCopy;
 use crate::laser_mix::{LaserMix, LaserMixPlan};
-use crate::op::{check_probability, Mixer, Transform};
+use crate::op::{check_choices, check_probability, Mixer, Transform};
 use crate::polar_mix::PolarMix;
 use crate::range_interp::RangeInterp;
 use crate::scan::Scan;
@@ -178,7 +178,7 @@ impl Op {
                     ("frustum_mix.horizontal_areas", &m.horizontal_areas, Direction::Horizontal),
                 ];
                 for (key, areas, direction) in choices {
-                    check_nonempty(key, areas)?;
+                    check_choices(key, areas)?;
                     for &areas in areas {
                         FrustumMixPlan { grid: m.grid, direction, areas, offset: 0 }.cuts()?;
                     }
@@ -186,7 +186,7 @@ impl Op {
                 Ok(())
             }
             Op::LaserMix(m) => {
-                check_nonempty("laser_mix.areas", &m.areas)?;
+                check_choices("laser_mix.areas", &m.areas)?;
                 let (fov_up_deg, fov_down_deg) = (m.fov_up_deg, m.fov_down_deg);
                 m.areas
                     .iter()
@@ -345,18 +345,20 @@ impl Pipeline {
                 }));
             }
         }
-        let mut current = scan.clone();
+        // Every op returns a new scan, so the input is copied only if no step runs.
+        let mut current: Option<Scan> = None;
         let mut plans = Vec::with_capacity(steps.len());
         for (i, step) in steps.iter().enumerate() {
             if !gate(rng, step.p) {
                 plans.push(StepPlan::Skipped { of: step.op.kind() });
                 continue;
             }
-            let (plan, out) = self.run_step(i, rng, &current, source).map_err(named(i))?;
+            let input = current.as_ref().unwrap_or(scan);
+            let (plan, out) = self.run_step(i, rng, input, source).map_err(named(i))?;
             plans.push(plan);
-            current = out;
+            current = Some(out);
         }
-        Ok((PipelinePlan { steps: plans }, current))
+        Ok((PipelinePlan { steps: plans }, current.unwrap_or_else(|| scan.clone())))
     }
 
     /// Runs on sample `index` of an epoch with the random stream `(seed, index)` of ChaCha8:
@@ -473,11 +475,4 @@ fn load<S: ScanSource + ?Sized>(source: &S, index: usize) -> Result<Scan> {
         return Err(Error::Source { index, message: format!("out of range for a source of {len} scans") });
     }
     source.load(index).map_err(|message| Error::Source { index, message })
-}
-
-fn check_nonempty(key: &'static str, choices: &[usize]) -> Result<()> {
-    if choices.is_empty() {
-        return Err(Error::Invalid { key, value: "[]".into(), reason: "needs at least one choice" });
-    }
-    Ok(())
 }

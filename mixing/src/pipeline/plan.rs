@@ -60,17 +60,19 @@ impl PipelinePlan {
     /// Applies every step's plan to `scan`, loading mixers' scans from `source`: the same
     /// output, bit for bit, as the run that made the plan.
     pub fn replay<S: ScanSource + ?Sized>(&self, scan: &Scan, source: &S) -> Result<Scan, PipelineError> {
-        let mut current = scan.clone();
+        let mut current: Option<Scan> = None;
         for (i, step) in self.steps.iter().enumerate() {
             if !step.is_skipped() {
-                current = step.apply(&current, source).map_err(|error| PipelineError {
+                let input = current.as_ref().unwrap_or(scan);
+                let out = step.apply(input, source).map_err(|error| PipelineError {
                     step: i,
                     op: step.kind(),
                     error,
                 })?;
+                current = Some(out);
             }
         }
-        Ok(current)
+        Ok(current.unwrap_or_else(|| scan.clone()))
     }
 }
 
