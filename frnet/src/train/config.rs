@@ -1,0 +1,199 @@
+//! The training configuration (TOML): data, model, loss, optimiser, schedule, augmentation and
+//! output, nested as burn's configs are and saved beside the run before training starts.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::data::DatasetKind;
+use crate::loss::CeReduction;
+use crate::model::ModelConfig;
+use crate::optim::{AdamWConfig, OneCycleConfig};
+
+/// Where the scans come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    pub dataset: DatasetKind,
+    /// Dataset root (`sequences/` below it for the KITTI layout, the list file's base for nuScenes).
+    pub root: PathBuf,
+    /// Training sequences; default: the dataset's train split. A synthetic benchmark written by
+    /// `experiments synth` has sequences 00, 01, … and no official split, so name them here.
+    #[serde(default)]
+    pub train_sequences: Option<Vec<String>>,
+    /// Validation sequences; default: the dataset's val split.
+    #[serde(default)]
+    pub val_sequences: Option<Vec<String>>,
+    /// Use at most this many training / validation scans (evenly spaced), for quick runs.
+    #[serde(default)]
+    pub max_train_scans: Option<usize>,
+    #[serde(default)]
+    pub max_val_scans: Option<usize>,
+}
+
+/// The model: a preset by name for the dataset, with optional field overrides (any
+/// [`ModelConfig`] key, e.g. `point_fusion = false` for a Tab. 4 row).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    pub preset: String,
+    #[serde(default)]
+    pub overrides: toml::Table,
+}
+
+/// Loss weights (design §4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// Point-wise CE on the main head: 1.0.
+    pub point_ce: f64,
+    /// Per auxiliary head: CE 1.0, Lovász 1.5, boundary 1.0.
+    pub frustum_ce: f64,
+    pub lovasz: f64,
+    pub boundary: f64,
+    /// The authors' CE divides by all elements, ignored ones included (mmdet avg_non_ignore=False).
+    pub ce_reduction: CeReduction,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self { point_ce: 1.0, frustum_ce: 1.0, lovasz: 1.5, boundary: 1.0, ce_reduction: CeReduction::AllElements }
+    }
+}
+
+/// Which augmentation pipeline runs on every training scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AugmentConfig {
+    /// `authors-train` (design §5, with FrustumMix on the model's grid), `none`, or a path to a
+    /// mixing pipeline TOML file.
+    pub train: String,
+    /// RangeInterpolation at training and test time (Tab. 4 "RI"); with `authors-train` it is the
+    /// pipeline's last step.
+    pub range_interp: bool,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        Self { train: "authors-train".into(), range_interp: true }
+    }
+}
+
+/// The loop itself.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    /// Optimiser steps (the authors: 50 000 for SemanticKITTI at batch 16).
+    pub steps: u64,
+    /// Scans per step (the authors: 4 per GPU).
+    pub batch_size: usize,
+    pub seed: u64,
+    /// Validate (and checkpoint `best`) every this many steps, and at the end; 0 = only at the end.
+    pub val_every: u64,
+    /// Write the `last` checkpoint every this many steps; 0 = only at validation and the end.
+    pub checkpoint_every: u64,
+    /// Clip the global gradient norm; the authors do not.
+    pub grad_clip: Option<f64>,
+    /// Log a step event every this many steps.
+    pub log_every: u64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self { steps: 1000, batch_size: 2, seed: 0, val_every: 0, checkpoint_every: 0, grad_clip: None, log_every: 10 }
+    }
+}
+
+/// Evaluation options shared by validation and `experiments eval`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Test-time augmentation (Tab. 4 "TTA"): 4 flips, each with a random rotation/scale/shift.
+    pub tta: bool,
+    /// KNN post-processing for per-pixel models (RangeNet++ defaults).
+    pub knn: crate::knn::KnnConfig,
+    /// Scans per forward pass.
+    pub batch_size: usize,
+    pub seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self { tta: false, knn: Default::default(), batch_size: 1, seed: 0 }
+    }
+}
+
+/// A whole training run: `experiments train CONFIG.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub data: DataConfig,
+    pub model: ModelSpec,
+    #[serde(default)]
+    pub loss: LossConfig,
+    #[serde(default)]
+    pub optimizer: AdamWConfig,
+    #[serde(default)]
+    pub schedule: OneCycleConfig,
+    #[serde(default)]
+    pub augment: AugmentConfig,
+    #[serde(default, rename = "loop")]
+    pub train: LoopConfig,
+    #[serde(default)]
+    pub eval: EvalConfig,
+    /// Run directory: `config.toml`, `events.jsonl`, `checkpoints/{last,best}`.
+    pub output: PathBuf,
+}
+
+impl ModelSpec {
+    /// The preset with the overrides applied; errors name the bad key.
+    pub fn build(&self, dataset: DatasetKind) -> Result<ModelConfig, String> {
+        let base = ModelConfig::preset(&self.preset, dataset).ok_or_else(|| {
+            format!("model.preset: unknown preset '{}' (expected one of {})", self.preset, ModelConfig::PRESETS.join(", "))
+        })?;
+        let mut table = toml::Table::try_from(&base).map_err(|e| format!("model: {e}"))?;
+        for (key, value) in &self.overrides {
+            if !table.contains_key(key) {
+                return Err(format!("model.overrides.{key}: not a model field"));
+            }
+            table.insert(key.clone(), value.clone());
+        }
+        let cfg: ModelConfig =
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| format!("model.overrides: {}", e.message()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+impl TrainConfig {
+    /// Parses and validates a TOML text; `origin` names the file in messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
+        cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.model.build(self.data.dataset)?;
+        self.optimizer.validate().map_err(|e| format!("optimizer.{e}"))?;
+        self.schedule.validate().map_err(|e| format!("schedule.{e}"))?;
+        self.eval.knn.validate().map_err(|e| format!("eval.knn.{e}"))?;
+        if self.train.steps == 0 {
+            return Err("loop.steps: must be at least 1".into());
+        }
+        if self.train.batch_size == 0 || self.eval.batch_size == 0 {
+            return Err("loop.batch_size / eval.batch_size: must be at least 1".into());
+        }
+        if let Some(c) = self.train.grad_clip {
+            if !(c > 0.0) {
+                return Err(format!("loop.grad_clip: {c} is not a positive norm"));
+            }
+        }
+        for (k, w) in [("point_ce", self.loss.point_ce), ("frustum_ce", self.loss.frustum_ce), ("lovasz", self.loss.lovasz), ("boundary", self.loss.boundary)] {
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(format!("loss.{k}: {w} is not a finite non-negative weight"));
+            }
+        }
+        Ok(())
+    }
+}
