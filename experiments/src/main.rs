@@ -35,6 +35,12 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Apply one augmentation (flip ... range_interp) or a whole pipeline to a scan; optionally draw it.
     Augment(Box<cmd::augment::Args>),
+    /// Score prediction .label files against ground truth (mIoU in SK-API and mmdet3d conventions).
+    EvalLabels(cmd::eval_labels::Args),
+    /// Parameters per block and forward compute (GMAC) of a model preset.
+    Params(cmd::params::Args),
+    /// Time the forward pass and a training step of a model preset on one scan.
+    Bench(cmd::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +59,9 @@ fn main() -> ExitCode {
         Command::Synth(args) => cmd::synth::run(args, cli.quiet),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Augment(args) => cmd::augment::run(*args),
+        Command::EvalLabels(args) => cmd::eval_labels::run(args),
+        Command::Params(args) => cmd::params::run(args),
+        Command::Bench(args) => cmd::bench::run(args, cli.quiet),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

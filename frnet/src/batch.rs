@@ -145,7 +145,7 @@ impl Batch {
     }
 
     /// The cell indexing at `stride` (1 or a stage's cumulative stride).
-    pub fn index(&self, stride: usize) -> &FrustumIndex {
+    pub fn cells(&self, stride: usize) -> &FrustumIndex {
         self.indices.iter().find(|i| i.stride == stride).expect("stride indexed by Batch::new")
     }
 
@@ -176,7 +176,7 @@ impl Batch {
                 .map(|&o| if o == u32::MAX { self.ignore_index } else { labels[o as usize] })
                 .collect(),
             None => {
-                let idx = self.index(1);
+                let idx = self.cells(1);
                 frustum_pseudo_labels(labels, &idx.point_pixel, idx.num_pixels(), self.num_classes, self.ignore_index)
             }
         })
@@ -184,7 +184,7 @@ impl Batch {
 
     /// [`Self::pixel_labels`] as a `u32 [B, H, W]` tensor.
     pub fn pixel_label_tensor(&self) -> Result<Option<Tensor>> {
-        let idx = self.index(1);
+        let idx = self.cells(1);
         let shape = (self.batch_size, idx.height, idx.width);
         self.pixel_labels().map(|l| Tensor::from_vec(l, shape, self.points.device())).transpose()
     }

@@ -11,9 +11,22 @@
 //! The shared point-cloud types and the frustum projection live in the framework-free
 //! [`mixing`] crate and are re-exported here.
 
+pub mod batch;
+pub mod bench;
+pub mod checkpoint;
 pub mod data;
+pub mod eval;
+pub mod knn;
+pub mod loss;
+pub mod metrics;
+pub mod model;
+pub mod ops;
+pub mod optim;
+pub mod params;
+pub mod ply;
 pub mod summary;
 pub mod synth;
+pub mod train;
 
 pub use mixing::{FrustumGrid, Scan, SensorProfile};
 

@@ -1,7 +1,10 @@
 //! One module per subcommand.
 
 pub mod augment;
+pub mod bench;
+pub mod eval_labels;
 pub mod inspect;
+pub mod params;
 pub mod synth;
 
 use std::path::{Path, PathBuf};

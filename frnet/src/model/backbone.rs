@@ -3,7 +3,9 @@
 //! runs after each stage lives in [`super::fusion`].
 
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, VarBuilder};
+use candle_nn::{BatchNorm, VarBuilder};
+
+use super::conv::Conv;
 
 use super::layers::{batch_norm, hswish, Act, ConvBnAct, ConvStack};
 use super::ModelConfig;
@@ -14,21 +16,20 @@ use super::ModelConfig;
 pub struct BasicBlock {
     conv1: ConvBnAct,
     conv2: ConvBnAct,
-    downsample: Option<(Conv2d, BatchNorm)>,
+    downsample: Option<(Conv, BatchNorm)>,
 }
 
 impl BasicBlock {
-    pub fn new(cin: usize, cout: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(cin: usize, cout: usize, stride: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
         let downsample = if stride != 1 || cin != cout {
-            let cfg = Conv2dConfig { stride, ..Default::default() };
-            let conv = candle_nn::conv2d_no_bias(cin, cout, 1, cfg, vb.pp("downsample").pp(0))?;
-            Some((conv, batch_norm(cout, vb.pp("downsample").pp(1))?))
+            let conv = Conv::new(cin, cout, 1, stride, false, vb.pp("downsample").pp(0))?;
+            Some((conv, batch_norm(cout, bn, vb.pp("downsample").pp(1))?))
         } else {
             None
         };
         Ok(Self {
-            conv1: ConvBnAct::new(cin, cout, 3, stride, Act::HSwish, vb.pp("conv1"))?,
-            conv2: ConvBnAct::new(cout, cout, 3, 1, Act::None, vb.pp("conv2"))?,
+            conv1: ConvBnAct::new(cin, cout, 3, stride, Act::HSwish, bn, vb.pp("conv1"))?,
+            conv2: ConvBnAct::new(cout, cout, 3, 1, Act::None, bn, vb.pp("conv2"))?,
             downsample,
         })
     }
@@ -52,10 +53,10 @@ pub struct Stage {
 }
 
 impl Stage {
-    pub fn new(cin: usize, cout: usize, blocks: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(cin: usize, cout: usize, blocks: usize, stride: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
         let blocks = (0..blocks).map(|j| {
             let (cin, stride) = if j == 0 { (cin, stride) } else { (cout, 1) };
-            BasicBlock::new(cin, cout, stride, vb.pp(j))
+            BasicBlock::new(cin, cout, stride, bn, vb.pp(j))
         });
         Ok(Self { blocks: blocks.collect::<Result<_>>()? })
     }
@@ -69,7 +70,7 @@ impl Stage {
 pub fn stem(input_channels: usize, cfg: &ModelConfig, vb: VarBuilder) -> Result<ConvStack> {
     let mut channels = vec![input_channels];
     channels.extend(&cfg.stem_channels);
-    ConvStack::new(&channels, vb)
+    ConvStack::new(&channels, cfg.bn_momentum, vb)
 }
 
 /// The four ResNet stages (`res_layers.i`).
@@ -77,7 +78,7 @@ pub fn stages(cfg: &ModelConfig, vb: VarBuilder) -> Result<Vec<Stage>> {
     let mut cin = cfg.x0_channels();
     let mut out = Vec::new();
     for (i, (&blocks, &stride)) in cfg.blocks.iter().zip(&cfg.strides).enumerate() {
-        out.push(Stage::new(cin, cfg.channels, blocks, stride, vb.pp(i))?);
+        out.push(Stage::new(cin, cfg.channels, blocks, stride, cfg.bn_momentum, vb.pp(i))?);
         cin = cfg.channels;
     }
     Ok(out)

@@ -57,6 +57,10 @@ pub struct ModelConfig {
     pub fusion_head: bool,
     /// Tab. 4 "FS": the auxiliary frustum heads and their losses.
     pub frustum_supervision: bool,
+    /// BatchNorm momentum: 0.01 in the authors' configs (design §3). Running statistics need
+    /// about 1/m steps to settle, so the CPU-scale presets, trained for hundreds of steps rather
+    /// than 50 000, use PyTorch's default 0.1 (our deviation).
+    pub bn_momentum: f64,
 }
 
 impl Default for ModelConfig {
@@ -89,6 +93,7 @@ impl ModelConfig {
             point_fusion: true,
             fusion_head: true,
             frustum_supervision: true,
+            bn_momentum: 0.01,
         }
     }
 
@@ -113,6 +118,7 @@ impl ModelConfig {
             blocks: vec![2, 2, 2, 2],
             fuse_channels: vec![64, 32],
             point_fuse_channels: vec![64, 32],
+            bn_momentum: 0.1,
             ..base
         }
     }
@@ -131,6 +137,7 @@ impl ModelConfig {
             blocks: vec![1, 1, 1, 1],
             fuse_channels: vec![32, 16],
             point_fuse_channels: vec![32, 16],
+            bn_momentum: 0.1,
             ..base
         }
     }
@@ -236,6 +243,9 @@ impl ModelConfig {
         }
         if let Some(&h) = self.aux_heads.iter().find(|&&h| h > self.blocks.len()) {
             return bad("aux_heads", format!("{h} is not a backbone output (0..={})", self.blocks.len()));
+        }
+        if !(self.bn_momentum > 0.0 && self.bn_momentum <= 1.0) {
+            return bad("bn_momentum", format!("{} is not in (0, 1]", self.bn_momentum));
         }
         if self.representation == Representation::Range && self.point_fusion {
             return bad("point_fusion", "the range-view baseline has no points to fuse".into());

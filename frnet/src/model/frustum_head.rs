@@ -3,18 +3,20 @@
 //! full-resolution frustum pseudo-labels. Per-pixel models predict with head 0.
 
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{Conv2d, VarBuilder};
+use candle_nn::VarBuilder;
+
+use super::conv::Conv;
 
 #[derive(Debug, Clone)]
 pub struct FrustumHead {
     /// Which backbone output the head reads.
     pub level: usize,
-    conv_seg: Conv2d,
+    conv_seg: Conv,
 }
 
 impl FrustumHead {
     pub fn new(level: usize, in_channels: usize, classes: usize, vb: VarBuilder) -> Result<Self> {
-        let conv_seg = candle_nn::conv2d(in_channels, classes, 1, Default::default(), vb.pp("conv_seg"))?;
+        let conv_seg = Conv::new(in_channels, classes, 1, 1, true, vb.pp("conv_seg"))?;
         Ok(Self { level, conv_seg })
     }
 

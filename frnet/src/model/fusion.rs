@@ -15,8 +15,8 @@ pub struct FrustumToPoint {
 }
 
 impl FrustumToPoint {
-    pub fn new(image_channels: usize, point_channels: usize, out: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { mlp: LinearBnRelu::new(image_channels + point_channels, out, vb)? })
+    pub fn new(image_channels: usize, point_channels: usize, out: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+        Ok(Self { mlp: LinearBnRelu::new(image_channels + point_channels, out, bn, vb)? })
     }
 
     /// # Shapes
@@ -34,8 +34,8 @@ pub struct PointToFrustum {
 }
 
 impl PointToFrustum {
-    pub fn new(point_channels: usize, image_channels: usize, out: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { conv: ConvBnAct::new(point_channels + image_channels, out, 3, 1, Act::HSwish, vb)? })
+    pub fn new(point_channels: usize, image_channels: usize, out: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+        Ok(Self { conv: ConvBnAct::new(point_channels + image_channels, out, 3, 1, Act::HSwish, bn, vb)? })
     }
 
     /// # Shapes
@@ -54,10 +54,10 @@ pub struct ResidualAttention {
 }
 
 impl ResidualAttention {
-    pub fn new(channels: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(channels: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            conv1: ConvBnAct::new(channels, channels, 3, 1, Act::HSwish, vb.pp(0))?,
-            conv2: ConvBnAct::new(channels, channels, 3, 1, Act::None, vb.pp(1))?,
+            conv1: ConvBnAct::new(channels, channels, 3, 1, Act::HSwish, bn, vb.pp(0))?,
+            conv2: ConvBnAct::new(channels, channels, 3, 1, Act::None, bn, vb.pp(1))?,
         })
     }
 

@@ -15,10 +15,10 @@ pub struct FrustumFusion {
 }
 
 impl FrustumFusion {
-    pub fn new(in_channels: usize, channels: &[usize], vb: VarBuilder) -> Result<Self> {
+    pub fn new(in_channels: usize, channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
         let mut c = vec![in_channels];
         c.extend(channels);
-        Ok(Self { convs: ConvStack::new(&c, vb)? })
+        Ok(Self { convs: ConvStack::new(&c, bn, vb)? })
     }
 
     /// `levels` at full resolution already (see [`upsample_levels`]) → `[B, out, H, W]`.
@@ -34,10 +34,10 @@ pub struct PointFusion {
 }
 
 impl PointFusion {
-    pub fn new(in_channels: usize, channels: &[usize], vb: VarBuilder) -> Result<Self> {
+    pub fn new(in_channels: usize, channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
         let mut c = vec![in_channels];
         c.extend(channels);
-        Ok(Self { mlp: Mlp::new(&c, vb)? })
+        Ok(Self { mlp: Mlp::new(&c, bn, vb)? })
     }
 
     pub fn forward_t(&self, levels: &[Tensor], train: bool) -> Result<Tensor> {

@@ -2,12 +2,15 @@
 //! 0.01, HardSwish in 2D, ReLU on points, bias-free layers followed by BN.
 
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, BatchNormConfig, Conv2d, Conv2dConfig, Linear, VarBuilder};
+use candle_nn::{BatchNorm, BatchNormConfig, Linear, VarBuilder};
 
-/// BatchNorm as the authors configure it: eps 1e-3, momentum 0.01 — candle's momentum has
-/// PyTorch's meaning, `running = (1 − m)·running + m·batch`.
-pub fn batch_norm(channels: usize, vb: VarBuilder) -> Result<BatchNorm> {
-    let cfg = BatchNormConfig { eps: 1e-3, remove_mean: true, affine: true, momentum: 0.01 };
+use super::conv::Conv;
+
+/// BatchNorm as the authors configure it: eps 1e-3 and `momentum` (0.01 in their configs,
+/// [`super::ModelConfig::bn_momentum`]); candle's momentum has PyTorch's meaning,
+/// `running = (1 − m)·running + m·batch`.
+pub fn batch_norm(channels: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
+    let cfg = BatchNormConfig { eps: 1e-3, remove_mean: true, affine: true, momentum };
     candle_nn::batch_norm(channels, cfg, vb)
 }
 
@@ -26,17 +29,16 @@ pub enum Act {
 /// mmcv's ConvModule: a bias-free conv, BN and an activation (`conv`, `bn`).
 #[derive(Debug, Clone)]
 pub struct ConvBnAct {
-    pub conv: Conv2d,
+    pub conv: Conv,
     pub bn: BatchNorm,
     pub act: Act,
 }
 
 impl ConvBnAct {
     /// A `k × k` conv with "same" padding at stride 1 (halving at stride 2).
-    pub fn new(cin: usize, cout: usize, k: usize, stride: usize, act: Act, vb: VarBuilder) -> Result<Self> {
-        let cfg = Conv2dConfig { padding: k / 2, stride, ..Default::default() };
-        let conv = candle_nn::conv2d_no_bias(cin, cout, k, cfg, vb.pp("conv"))?;
-        Ok(Self { conv, bn: batch_norm(cout, vb.pp("bn"))?, act })
+    pub fn new(cin: usize, cout: usize, k: usize, stride: usize, act: Act, bn: f64, vb: VarBuilder) -> Result<Self> {
+        let conv = Conv::new(cin, cout, k, stride, false, vb.pp("conv"))?;
+        Ok(Self { conv, bn: batch_norm(cout, bn, vb.pp("bn"))?, act })
     }
 
     /// # Shapes
@@ -59,9 +61,9 @@ pub struct LinearBnRelu {
 }
 
 impl LinearBnRelu {
-    pub fn new(cin: usize, cout: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(cin: usize, cout: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
         let linear = candle_nn::linear_no_bias(cin, cout, vb.pp(0))?;
-        Ok(Self { linear, bn: batch_norm(cout, vb.pp(1))? })
+        Ok(Self { linear, bn: batch_norm(cout, bn, vb.pp(1))? })
     }
 
     /// # Shapes
@@ -78,8 +80,8 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    pub fn new(channels: &[usize], vb: VarBuilder) -> Result<Self> {
-        let layers = channels.windows(2).enumerate().map(|(i, c)| LinearBnRelu::new(c[0], c[1], vb.pp(i)));
+    pub fn new(channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
+        let layers = channels.windows(2).enumerate().map(|(i, c)| LinearBnRelu::new(c[0], c[1], bn, vb.pp(i)));
         Ok(Self { layers: layers.collect::<Result<_>>()? })
     }
 
@@ -95,9 +97,9 @@ pub struct ConvStack {
 }
 
 impl ConvStack {
-    pub fn new(channels: &[usize], vb: VarBuilder) -> Result<Self> {
+    pub fn new(channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
         let layers =
-            channels.windows(2).enumerate().map(|(i, c)| ConvBnAct::new(c[0], c[1], 3, 1, Act::HSwish, vb.pp(i)));
+            channels.windows(2).enumerate().map(|(i, c)| ConvBnAct::new(c[0], c[1], 3, 1, Act::HSwish, bn, vb.pp(i)));
         Ok(Self { layers: layers.collect::<Result<_>>()? })
     }
 

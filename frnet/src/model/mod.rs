@@ -7,6 +7,8 @@
 
 mod backbone;
 mod config;
+pub mod conv;
+pub mod flops;
 mod frustum_encoder;
 mod frustum_head;
 mod fusion;
@@ -78,6 +80,7 @@ impl Frnet {
         cfg.validate().map_err(candle_core::Error::msg)?;
         let bb = vb.pp("backbone");
         let c = cfg.channels;
+        let bn = cfg.bn_momentum;
         let enc = &cfg.encoder_channels;
         let (encoder, stem_in) = match cfg.representation {
             Representation::Frustum => {
@@ -92,24 +95,24 @@ impl Frnet {
         let points = if cfg.point_fusion {
             let fusions = (0..levels).map(|i| {
                 Ok(StageFusion {
-                    to_point: FrustumToPoint::new(c, c, c, bb.pp("point_fusion_layers").pp(i))?,
-                    to_frustum: PointToFrustum::new(c, c, c, bb.pp("pixel_fusion_layers").pp(i))?,
-                    attention: ResidualAttention::new(c, bb.pp("attention_layers").pp(i))?,
+                    to_point: FrustumToPoint::new(c, c, c, bn, bb.pp("point_fusion_layers").pp(i))?,
+                    to_frustum: PointToFrustum::new(c, c, c, bn, bb.pp("pixel_fusion_layers").pp(i))?,
+                    attention: ResidualAttention::new(c, bn, bb.pp("attention_layers").pp(i))?,
                 })
             });
             let point_fusion = if cfg.fusion_head {
-                Some(PointFusion::new(c * (levels + 1), &cfg.point_fuse_channels, bb.pp("point_fuse_layers"))?)
+                Some(PointFusion::new(c * (levels + 1), &cfg.point_fuse_channels, bn, bb.pp("point_fuse_layers"))?)
             } else {
                 None
             };
             let q_fused = if cfg.fusion_head { *cfg.point_fuse_channels.last().unwrap() } else { c };
             let x_fused = if cfg.fusion_head { *cfg.fuse_channels.last().unwrap() } else { c };
             Some(PointBranch {
-                point_stem: PointMlp::new(stem_out + enc[3], c, bb.pp("point_stem"))?,
-                fusion_stem: PointToFrustum::new(c, stem_out, c, bb.pp("fusion_stem"))?,
+                point_stem: PointMlp::new(stem_out + enc[3], c, bn, bb.pp("point_stem"))?,
+                fusion_stem: PointToFrustum::new(c, stem_out, c, bn, bb.pp("fusion_stem"))?,
                 fusions: fusions.collect::<Result<_>>()?,
                 point_fusion,
-                head: PointHead::new([x_fused, q_fused, enc[2], enc[1], enc[0]], cfg.num_classes, vb.pp("decode_head"))?,
+                head: PointHead::new([x_fused, q_fused, enc[2], enc[1], enc[0]], cfg.num_classes, bn, vb.pp("decode_head"))?,
             })
         } else {
             None
@@ -117,7 +120,7 @@ impl Frnet {
         // Per-pixel models (no FP) keep the 2D head fusion: it is the CENet-style decoder the
         // first row of Tab. 4 runs on. With FP, "FH" switches it.
         let frustum_fusion = if cfg.fusion_head || !cfg.point_fusion {
-            Some(FrustumFusion::new(cfg.fuse_in_channels(), &cfg.fuse_channels, bb.pp("fuse_layers"))?)
+            Some(FrustumFusion::new(cfg.fuse_in_channels(), &cfg.fuse_channels, bn, bb.pp("fuse_layers"))?)
         } else {
             None
         };
@@ -141,7 +144,7 @@ impl Frnet {
     /// Runs the network on a batch. `train` selects batch statistics in BN and runs every
     /// auxiliary head; evaluation runs only the head that predicts.
     pub fn forward_t(&self, batch: &Batch, train: bool) -> Result<FrnetOutput> {
-        let idx0 = batch.index(1);
+        let idx0 = batch.cells(1);
         let (h, w) = (self.cfg.grid.height, self.cfg.grid.width);
         // The first frustum image: [B, 16, H, W] from the encoder, or the range image.
         let (image, encoded) = match &self.encoder {
@@ -165,7 +168,7 @@ impl Frnet {
             let y = stage.forward_t(&x, train)?;
             x = match (&self.points, &q) {
                 (Some(pb), Some(qp)) => {
-                    let (xi, qi) = pb.fusions[i].forward_t(&y, qp, batch.index(stride), train)?;
+                    let (xi, qi) = pb.fusions[i].forward_t(&y, qp, batch.cells(stride), train)?;
                     q = Some(qi.clone());
                     qs.push(qi);
                     xi

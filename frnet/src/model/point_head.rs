@@ -15,8 +15,8 @@ pub struct PointHead {
 
 impl PointHead {
     /// `widths` = [in, Q_fused, P3, P2, P1] channels: 128, 128, 256, 128, 64 in the paper model.
-    pub fn new(widths: [usize; 5], classes: usize, vb: VarBuilder) -> Result<Self> {
-        let mlps = (0..4).map(|i| LinearBnRelu::new(widths[i], widths[i + 1], vb.pp("mlps").pp(i)));
+    pub fn new(widths: [usize; 5], classes: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+        let mlps = (0..4).map(|i| LinearBnRelu::new(widths[i], widths[i + 1], bn, vb.pp("mlps").pp(i)));
         Ok(Self {
             mlps: mlps.collect::<Result<_>>()?,
             conv_seg: candle_nn::linear(widths[4], classes, vb.pp("conv_seg"))?,

@@ -132,7 +132,7 @@ fn init_rules_follow_the_library_defaults() {
 fn bn_running_stats_move_by_momentum_001() {
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
-    let bn = batch_norm(1, vb).unwrap();
+    let bn = batch_norm(1, 0.01, vb).unwrap();
     let x = Tensor::new(&[[1f32], [3.0]], &Device::Cpu).unwrap();
     candle_core::ModuleT::forward_t(&bn, &x, true).unwrap();
     let mean: Vec<f32> = bn.running_mean().to_vec1().unwrap();

@@ -58,9 +58,9 @@ fn index_is_sorted_unique_with_inverse_and_csr() {
     let (b, r, c) = random_points(300, 2, 8, 16, 1);
     let idx = FrustumIndex::new(&b, &r, &c, 2, (8, 16), 1, &DEV).unwrap();
     let mut expected: Vec<u32> = (0..300).map(|i| b[i] * 128 + r[i] * 16 + c[i]).collect();
-    for i in 0..300 {
-        assert_eq!(idx.point_pixel[i], expected[i]);
-        assert_eq!(idx.cell_pixel[idx.point_cell[i] as usize], expected[i]);
+    for (i, &e) in expected.iter().enumerate() {
+        assert_eq!(idx.point_pixel[i], e);
+        assert_eq!(idx.cell_pixel[idx.point_cell[i] as usize], e);
     }
     expected.sort();
     expected.dedup();

@@ -105,23 +105,17 @@ impl Default for LoopConfig {
 }
 
 /// Evaluation options shared by validation and `experiments eval`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvalConfig {
     /// Test-time augmentation (Tab. 4 "TTA"): 4 flips, each with a random rotation/scale/shift.
     pub tta: bool,
     /// KNN post-processing for per-pixel models (RangeNet++ defaults).
     pub knn: crate::knn::KnnConfig,
-    /// Scans per forward pass.
-    pub batch_size: usize,
+    /// Seed of the TTA views' random rotation / scale / translation.
     pub seed: u64,
 }
 
-impl Default for EvalConfig {
-    fn default() -> Self {
-        Self { tta: false, knn: Default::default(), batch_size: 1, seed: 0 }
-    }
-}
 
 /// A whole training run: `experiments train CONFIG.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -175,22 +169,22 @@ impl TrainConfig {
 
     pub fn validate(&self) -> Result<(), String> {
         self.model.build(self.data.dataset)?;
-        self.optimizer.validate().map_err(|e| format!("optimizer.{e}"))?;
-        self.schedule.validate().map_err(|e| format!("schedule.{e}"))?;
-        self.eval.knn.validate().map_err(|e| format!("eval.knn.{e}"))?;
+        self.optimizer.validate().map_err(|e| format!("[optimizer] {e}"))?;
+        self.schedule.validate().map_err(|e| format!("[schedule] {e}"))?;
+        self.eval.knn.validate().map_err(|e| format!("[eval.knn] {e}"))?;
         if self.train.steps == 0 {
             return Err("loop.steps: must be at least 1".into());
         }
-        if self.train.batch_size == 0 || self.eval.batch_size == 0 {
-            return Err("loop.batch_size / eval.batch_size: must be at least 1".into());
+        if self.train.batch_size == 0 {
+            return Err("loop.batch_size: must be at least 1".into());
         }
         if let Some(c) = self.train.grad_clip {
-            if !(c > 0.0) {
+            if c.is_nan() || c <= 0.0 {
                 return Err(format!("loop.grad_clip: {c} is not a positive norm"));
             }
         }
         for (k, w) in [("point_ce", self.loss.point_ce), ("frustum_ce", self.loss.frustum_ce), ("lovasz", self.loss.lovasz), ("boundary", self.loss.boundary)] {
-            if !(w >= 0.0 && w.is_finite()) {
+            if !w.is_finite() || w < 0.0 {
                 return Err(format!("loss.{k}: {w} is not a finite non-negative weight"));
             }
         }

@@ -2,7 +2,14 @@
 //! through the mixing pipeline, and the loop with validation and checkpoints.
 
 mod config;
+mod data;
 mod objective;
+mod trainer;
+
+#[cfg(test)]
+mod tests;
 
 pub use config::{AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, TrainConfig};
 pub use objective::{frnet_loss, LossParts};
+pub use data::{sample_index, test_interp, train_pipeline, ScanSet};
+pub use trainer::{Event, Observer, TrainError, Trainer};

@@ -1,0 +1,134 @@
+//! `experiments params --model PRESET`: parameters per block (design §8) and the analytic
+//! forward compute (design §9) of a model preset at its grid.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context, Result};
+use candle_core::Device;
+use clap::ValueEnum;
+use frnet::bench::build_model;
+use frnet::data::DatasetKind;
+use frnet::model::flops::forward_macs;
+use frnet::model::ModelConfig;
+use frnet::params::count_parameters;
+use serde_json::json;
+
+/// The benchmark a preset is built for: its grid, FOV and class count.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Dataset {
+    Semantickitti,
+    Scribblekitti,
+    Semanticposs,
+    Nuscenes,
+}
+
+impl Dataset {
+    pub fn kind(self) -> DatasetKind {
+        match self {
+            Dataset::Semantickitti => DatasetKind::SemanticKitti,
+            Dataset::Scribblekitti => DatasetKind::ScribbleKitti,
+            Dataset::Semanticposs => DatasetKind::SemanticPoss,
+            Dataset::Nuscenes => DatasetKind::NuScenes,
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Model preset: frnet, fast-frnet, frnet-cpu, frnet-tiny, range-view, range-view-cpu.
+    #[arg(long)]
+    model: String,
+    /// Benchmark the preset is configured for (grid, FOV, classes).
+    #[arg(long, value_enum, default_value = "semantickitti")]
+    dataset: Dataset,
+    /// Points per scan for the point-wise part of the compute.
+    #[arg(long, default_value_t = 120_000)]
+    points: usize,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The preset `name` for `kind`, or an error listing the known names.
+pub fn preset(name: &str, kind: DatasetKind) -> Result<ModelConfig> {
+    ModelConfig::preset(name, kind).with_context(|| {
+        format!("--model {name}: unknown model preset (one of {})", ModelConfig::PRESETS.join(", "))
+    })
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let kind = args.dataset.kind();
+    let cfg = preset(&args.model, kind)?;
+    let (varmap, _model) =
+        build_model(&cfg, 0, &Device::Cpu).with_context(|| format!("building {}", args.model))?;
+    let params = count_parameters(&varmap);
+    let macs = forward_macs(&cfg, args.points);
+    let gmac = |block: &str| macs.block(block) as f64 / 1e9;
+    if args.json {
+        let blocks: BTreeMap<&str, usize> = params.blocks.iter().map(|(b, n)| (b.as_str(), *n)).collect();
+        let blocks_gmac: BTreeMap<&str, f64> =
+            macs.per_block.iter().map(|(b, _)| (b.as_str(), gmac(b))).collect();
+        let v = json!({
+            "model": args.model,
+            "dataset": kind.name(),
+            "grid": [cfg.grid.height, cfg.grid.width],
+            "num_classes": cfg.num_classes,
+            "total": params.total,
+            "blocks": blocks,
+            "points": args.points,
+            "forward_gmac": macs.gmac(),
+            "forward_gflop": macs.gflop(),
+            "forward_gmac_2d": macs.two_d as f64 / 1e9,
+            "forward_gmac_points": macs.points as f64 / 1e9,
+            "mac_per_point": macs.per_point,
+            "blocks_gmac": blocks_gmac,
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "{} on {} ({}x{} grid, {} logits), forward compute at {} points",
+        args.model,
+        kind.name(),
+        cfg.grid.height,
+        cfg.grid.width,
+        cfg.num_classes,
+        thousands(args.points as u64)
+    );
+    println!("{:<30} {:>12} {:>10}", "block", "parameters", "GMAC");
+    for (block, n) in &params.blocks {
+        println!("{block:<30} {:>12} {:>10.2}", thousands(*n as u64), gmac(block));
+    }
+    println!("{:<30} {:>12} {:>10.2}", "total", thousands(params.total as u64), macs.gmac());
+    println!(
+        "forward: {:.1} GFLOP (2D {:.1} GMAC + points {:.1} GMAC = {} MAC/point; convs and linears only)",
+        macs.gflop(),
+        macs.two_d as f64 / 1e9,
+        macs.points as f64 / 1e9,
+        thousands(macs.per_point)
+    );
+    Ok(())
+}
+
+/// `10029572` → `10,029,572`.
+pub fn thousands(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, ch) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(ch);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn thousands_groups_digits() {
+        assert_eq!(super::thousands(0), "0");
+        assert_eq!(super::thousands(999), "999");
+        assert_eq!(super::thousands(10_029_572), "10,029,572");
+    }
+}

@@ -1,0 +1,196 @@
+//! Predicting one scan and scoring a split.
+
+use std::time::Instant;
+
+use candle_core::{Device, Tensor, D};
+use mixing::{Flip, FlipPlan, RangeImage, RangeInterp, Rotate, Scale, Scan, Transform, Translate};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::batch::Batch;
+use crate::knn::knn_postprocess;
+use crate::metrics::{ConfusionMatrix, SegReport};
+use crate::model::Frnet;
+use crate::train::{EvalConfig, ScanSet};
+
+/// What a model predicts for one scan.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    /// One training id per input point (never the ignore id).
+    pub labels: Vec<u32>,
+    /// Per-pixel models without TTA: each point's own pixel class before KNN (the "2D-to-3D by
+    /// nearest pixel" labels of the pilot study).
+    pub nearest: Option<Vec<u32>>,
+    /// Per-pixel models: (predicted, target) class of every pixel of the view, the 2D score's
+    /// input; the target is ignore where a pixel is empty or unlabelled.
+    pub pixels: Option<(Vec<u32>, Vec<u32>)>,
+}
+
+/// A model with everything needed to predict scans the authors' way.
+pub struct Predictor<'a> {
+    pub model: &'a Frnet,
+    pub eval: EvalConfig,
+    /// Test-time RangeInterpolation (Tab. 4 "RI"); `None` switches it off.
+    pub interp: Option<RangeInterp>,
+    pub device: Device,
+}
+
+/// The index of the largest value of `row`, skipping `skip` (the ignore logit, which the
+/// authors' argmax can return; we never predict it).
+fn argmax_skip(row: &[f32], skip: usize) -> u32 {
+    let mut best = if skip == 0 { 1 } else { 0 };
+    for (k, &v) in row.iter().enumerate() {
+        if k != skip && v > row[best] {
+            best = k;
+        }
+    }
+    best as u32
+}
+
+/// The TTA views (design §6): no flip, negate x, negate y, both; each with a fresh random
+/// rotation, scale and translation in the training ranges.
+fn tta_views(scan: &Scan, rng: &mut ChaCha8Rng) -> Result<Vec<Scan>, String> {
+    let flips = [(false, false), (true, false), (false, true), (true, true)];
+    let rot = Rotate { range: [-std::f64::consts::PI, std::f64::consts::PI] };
+    let scale = Scale { range: [0.95, 1.05] };
+    let shift = Translate { std: [0.1; 3] };
+    let mut views = Vec::new();
+    for (x, y) in flips {
+        let mut v = Flip::default().apply(&FlipPlan { x, y }, scan).map_err(|e| e.to_string())?;
+        v = rot.run(rng, &v).map_err(|e| e.to_string())?.1;
+        v = scale.run(rng, &v).map_err(|e| e.to_string())?.1;
+        v = shift.run(rng, &v).map_err(|e| e.to_string())?.1;
+        views.push(v);
+    }
+    Ok(views)
+}
+
+impl Predictor<'_> {
+    /// Predicts `scan` (labels, if any, in training ids: they only feed the 2D target).
+    /// `seed_index` keys the TTA draws, so a scan's prediction does not depend on its position.
+    pub fn predict(&self, scan: &Scan, seed_index: u64) -> Result<Prediction, String> {
+        let cfg = &self.model.cfg;
+        let ignore = cfg.ignore_index as usize;
+        let k = cfg.num_classes;
+        let input = match &self.interp {
+            Some(ri) => ri.run(&mut ChaCha8Rng::seed_from_u64(0), scan).map_err(|e| e.to_string())?.1,
+            None => scan.clone(),
+        };
+        let originals = input.original_indices();
+        let views = if self.eval.tta {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.eval.seed ^ seed_index.wrapping_mul(0x2545_f491_4f6c_dd1d));
+            tta_views(&input, &mut rng)?
+        } else {
+            vec![input.clone()]
+        };
+        let err = |e: candle_core::Error| e.to_string();
+        let mut probs = vec![0f32; input.len() * k];
+        let mut nearest = None;
+        let mut pixels = None;
+        let mut knn_labels = None;
+        for view in &views {
+            let batch = Batch::new(std::slice::from_ref(view), cfg, &self.device).map_err(err)?;
+            let logits = self.model.predict_logits(&batch).map_err(err)?;
+            let per_point: Tensor = if cfg.predicts_pixels() {
+                // [1, K, H, W] → per-pixel softmax → each point reads its pixel.
+                let p = candle_nn::ops::softmax(&logits, 1).map_err(err)?;
+                let (_, _, h, w) = p.dims4().map_err(err)?;
+                let rows = p.squeeze(0).and_then(|t| t.reshape((k, h * w))).and_then(|t| t.t()).map_err(err)?;
+                let rows = rows.contiguous().map_err(err)?;
+                if !self.eval.tta {
+                    let flat: Vec<Vec<f32>> = rows.to_vec2().map_err(err)?;
+                    let pix_class: Vec<u32> = flat.iter().map(|r| argmax_skip(r, ignore)).collect();
+                    let (knn, near) = self.knn(view, &batch, &pix_class, h, w)?;
+                    knn_labels = Some(knn);
+                    nearest = Some(near);
+                    let target = batch.pixel_labels().unwrap_or_else(|| vec![cfg.ignore_index; h * w]);
+                    pixels = Some((pix_class, target));
+                }
+                rows.index_select(batch.cells(1).point_pixel_tensor(), 0).map_err(err)?
+            } else {
+                candle_nn::ops::softmax(&logits, D::Minus1).map_err(err)?
+            };
+            let v: Vec<f32> = per_point.flatten_all().and_then(|t| t.to_vec1()).map_err(err)?;
+            for (a, b) in probs.iter_mut().zip(v) {
+                *a += b;
+            }
+        }
+        let all: Vec<u32> = match knn_labels {
+            Some(l) => l,
+            None => probs.chunks(k).map(|r| argmax_skip(r, ignore)).collect(),
+        };
+        let pick = |v: &[u32]| originals.iter().map(|&i| v[i]).collect::<Vec<u32>>();
+        Ok(Prediction { labels: pick(&all), nearest: nearest.map(|n| pick(&n)), pixels })
+    }
+
+    /// RangeNet++ KNN over the view's range image at the model grid, and the nearest-pixel labels.
+    fn knn(&self, view: &Scan, batch: &Batch, pix_class: &[u32], h: usize, w: usize) -> Result<(Vec<u32>, Vec<u32>), String> {
+        let cfg = &self.model.cfg;
+        let grid = cfg.grid.grid().map_err(|e| e.to_string())?;
+        let cells = grid.project_scan(view);
+        let image = RangeImage::build(&grid, view, &cells);
+        let proj_range: Vec<f32> = image.range.iter().map(|&r| if r.is_finite() { r } else { -1.0 }).collect();
+        let rowcol: Vec<(u32, u32)> = batch.rows.iter().zip(&batch.cols).map(|(&r, &c)| (r, c)).collect();
+        let knn = knn_postprocess(
+            &self.eval.knn,
+            h,
+            w,
+            &proj_range,
+            pix_class,
+            &rowcol,
+            &batch.ranges,
+            cfg.num_classes,
+            cfg.ignore_index,
+        )
+        .map_err(|e| e.to_string())?;
+        let near = batch.rows.iter().zip(&batch.cols).map(|(&r, &c)| pix_class[r as usize * w + c as usize]).collect();
+        Ok((knn, near))
+    }
+}
+
+/// Predicts one scan (see [`Predictor::predict`]).
+pub fn predict_scan(p: &Predictor, scan: &Scan, seed_index: u64) -> Result<Prediction, String> {
+    p.predict(scan, seed_index)
+}
+
+/// Scores of a split.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub scans: usize,
+    pub seconds: f64,
+    /// Point-wise (3D) scores: the main head, or KNN for per-pixel models.
+    pub points: ConfusionMatrix,
+    /// Per-pixel models: points labelled by their own pixel (no KNN).
+    pub nearest: Option<ConfusionMatrix>,
+    /// Per-pixel models: the 2D score on the image.
+    pub pixels: Option<ConfusionMatrix>,
+}
+
+impl EvalReport {
+    pub fn report(&self, names: &[&str]) -> SegReport {
+        self.points.report(names)
+    }
+}
+
+/// Predicts and scores every scan of `set` (which must have labels).
+pub fn evaluate(p: &Predictor, set: &ScanSet, mut progress: impl FnMut(usize)) -> Result<EvalReport, String> {
+    let start = Instant::now();
+    let classes = set.kind.label_map().num_classes();
+    let mut points = ConfusionMatrix::new(classes);
+    let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
+    for i in 0..set.len() {
+        let scan = set.load_scan(i).map_err(|e| e.to_string())?;
+        let gt = scan.semantic.clone().ok_or_else(|| format!("{}: no labels to score against", set.refs[i].points.display()))?;
+        let pred = p.predict(&scan, i as u64)?;
+        points.update(&gt, &pred.labels).map_err(|e| e.to_string())?;
+        if let Some(n) = &pred.nearest {
+            nearest.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(&gt, n).map_err(|e| e.to_string())?;
+        }
+        if let Some((pp, pt)) = &pred.pixels {
+            pixels.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(pt, pp).map_err(|e| e.to_string())?;
+        }
+        progress(i + 1);
+    }
+    Ok(EvalReport { scans: set.len(), seconds: start.elapsed().as_secs_f64(), points, nearest, pixels })
+}

@@ -1,0 +1,139 @@
+//! The data feed: a dataset split as a lazily-loading, label-mapped scan set (also the mixers'
+//! [`ScanSource`]), an epoch-shuffled sampler, and the training pipeline for a model.
+
+use std::path::Path;
+
+use mixing::{FrustumMix, Op, Pipeline, PipelineConfig, RangeInterp, Scan, ScanSource, Window};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{AugmentConfig, DataConfig};
+use crate::data::{DataError, DatasetKind, ScanRef, Split};
+use crate::model::ModelConfig;
+
+/// Scans of one split; `load` maps raw ids to training ids (ignore = the map's ignore index).
+#[derive(Debug, Clone)]
+pub struct ScanSet {
+    pub kind: DatasetKind,
+    pub refs: Vec<ScanRef>,
+}
+
+impl ScanSet {
+    /// Lists `split` (or the config's sequences) under the data root.
+    pub fn open(cfg: &DataConfig, split: Split) -> Result<Self, DataError> {
+        let (sequences, limit) = match split {
+            Split::Train => (&cfg.train_sequences, cfg.max_train_scans),
+            _ => (&cfg.val_sequences, cfg.max_val_scans),
+        };
+        let mut refs = match sequences {
+            Some(seqs) => crate::data::list_kitti_layout(&cfg.root, seqs, cfg.dataset.label_dir(split))?,
+            None => cfg.dataset.list_split(&cfg.root, split)?,
+        };
+        if let Some(max) = limit.filter(|&m| m < refs.len()) {
+            // Evenly spaced, so a short run still sees the whole sequence.
+            let n = refs.len();
+            refs = (0..max.max(1)).map(|i| refs[i * n / max.max(1)].clone()).collect();
+        }
+        Ok(Self { kind: cfg.dataset, refs })
+    }
+
+    /// One scan from explicit files (for `eval`/`infer` on a single file).
+    pub fn from_refs(kind: DatasetKind, refs: Vec<ScanRef>) -> Self {
+        Self { kind, refs }
+    }
+
+    pub fn len(&self) -> usize {
+        self.refs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.refs.is_empty()
+    }
+
+    /// Scan `i` with training ids.
+    pub fn load_scan(&self, i: usize) -> Result<Scan, DataError> {
+        let mut scan = self.refs[i].load(self.kind)?;
+        if let Some(sem) = scan.semantic.as_mut() {
+            *sem = self.kind.label_map().to_train_slice(sem);
+        }
+        Ok(scan)
+    }
+
+    /// Whether every scan has a label file.
+    pub fn labelled(&self) -> bool {
+        self.refs.iter().all(|r| r.labels.is_some())
+    }
+}
+
+impl ScanSource for ScanSet {
+    fn len(&self) -> usize {
+        self.refs.len()
+    }
+
+    fn load(&self, index: usize) -> Result<Scan, String> {
+        self.load_scan(index).map_err(|e| e.to_string())
+    }
+}
+
+/// Sample `k` of training (step·batch + j): an infinite sampler that reshuffles every epoch
+/// (mmengine's InfiniteSampler), deterministic in the seed and resumable from any step.
+pub fn sample_index(seed: u64, k: u64, len: usize) -> usize {
+    let epoch = k / len as u64;
+    let mut order: Vec<usize> = (0..len).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch));
+    order[(k % len as u64) as usize]
+}
+
+/// The authors' test-time RangeInterpolation for `dataset` (design §5.6): 1×3 window at the
+/// dataset's interpolation grid (KITTI 64×2048, nuScenes 32×1920; POSS 40×1920, our choice).
+pub fn test_interp(dataset: DatasetKind, ignore: u32) -> RangeInterp {
+    let base = match dataset {
+        DatasetKind::NuScenes => PipelineConfig::authors_test_nuscenes(),
+        _ => PipelineConfig::authors_test_kitti(),
+    };
+    let Op::RangeInterp(mut interp) = base.steps[0].op.clone() else { unreachable!("preset is one RangeInterp") };
+    if dataset == DatasetKind::SemanticPoss {
+        interp.grid = mixing::GridSpec::new(&dataset.sensor(), 40, 1920);
+    }
+    interp.ignore_label = ignore;
+    debug_assert_eq!(interp.window, Window::W1x3);
+    interp
+}
+
+/// The training pipeline for `model`: the authors' (design §5) with FrustumMix on the model's
+/// grid, or none, or a TOML file; RangeInterpolation dropped when `range_interp` is off.
+pub fn train_pipeline(aug: &AugmentConfig, dataset: DatasetKind, model: &ModelConfig) -> Result<Pipeline, String> {
+    let mut cfg = match aug.train.as_str() {
+        "authors-train" => {
+            let mut cfg = match dataset {
+                DatasetKind::NuScenes => PipelineConfig::authors_train_nuscenes(),
+                _ => PipelineConfig::authors_train_kitti(),
+            };
+            for step in &mut cfg.steps {
+                match &mut step.op {
+                    Op::FrustumMix(FrustumMix { grid, .. }) => *grid = model.grid,
+                    Op::RangeInterp(r) => *r = test_interp(dataset, model.ignore_index),
+                    _ => {}
+                }
+            }
+            // POSS has no authors' instance class list; pasting is left out for it.
+            if dataset == DatasetKind::SemanticPoss {
+                cfg.steps.retain(|s| !matches!(s.op, Op::InstanceCopy(_)));
+            }
+            cfg
+        }
+        "none" => PipelineConfig {
+            steps: vec![mixing::Step::new(test_interp(dataset, model.ignore_index))],
+        },
+        path => {
+            let text = std::fs::read_to_string(Path::new(path)).map_err(|e| format!("augment.train: {path}: {e}"))?;
+            toml::from_str(&text).map_err(|e| format!("augment.train: {path}: {}", e.message().trim()))?
+        }
+    };
+    // A pipeline file decides for itself; the presets follow the switch.
+    if !aug.range_interp && matches!(aug.train.as_str(), "authors-train" | "none") {
+        cfg.steps.retain(|s| !matches!(s.op, Op::RangeInterp(_)));
+    }
+    Pipeline::new(cfg).map_err(|e| format!("augment.train: {e}"))
+}

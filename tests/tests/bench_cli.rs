@@ -1,0 +1,78 @@
+//! `experiments bench` end to end: it runs and reports positive, finite times. This checks the
+//! command, not its speed (the tiny preset on a subsampled synthetic scan keeps it to seconds).
+
+use e2e::{run_fails, run_json, s, shared_data};
+use serde_json::Value;
+
+fn positive(v: &Value, key: &str) -> f64 {
+    let x = v[key].as_f64().unwrap_or_else(|| panic!("{key} is not a number in {v}"));
+    assert!(x.is_finite() && x > 0.0, "{key} = {x}");
+    x
+}
+
+#[test]
+fn tiny_model_on_a_synthetic_scan() {
+    let v = run_json(&[
+        "bench",
+        "--model",
+        "frnet-tiny",
+        "--iters",
+        "1",
+        "--warmup",
+        "0",
+        "--max-points",
+        "8000",
+        "--gemm-runs",
+        "1",
+        "--quiet",
+    ]);
+    assert_eq!(v["input_kind"], "synthetic");
+    assert_eq!(v["points"], 8000);
+    for key in ["forward_ms", "train_step_ms", "forward_gflop", "gemm_gflops", "points_per_s", "train_gflops"]
+    {
+        positive(&v, key);
+    }
+    assert!((positive(&v, "train_gflop") - 3.0 * positive(&v, "forward_gflop")).abs() < 1e-9);
+    let parts: f64 = ["train_forward_ms", "train_loss_ms", "train_backward_ms", "train_optimiser_ms"]
+        .iter()
+        .map(|k| positive(&v, k))
+        .sum();
+    assert!((parts - positive(&v, "train_step_ms")).abs() < 1e-6 * parts.max(1.0));
+}
+
+#[test]
+fn real_scan_without_training_and_gemm() {
+    let Some(data) = shared_data() else { return };
+    let (bin, _) = e2e::frame(&data, 0);
+    let v = run_json(&[
+        "bench",
+        "--model",
+        "frnet-tiny",
+        "--input",
+        s(&bin),
+        "--iters",
+        "1",
+        "--warmup",
+        "0",
+        "--max-points",
+        "5000",
+        "--gemm-runs",
+        "0",
+        "--no-train",
+        "--quiet",
+    ]);
+    assert_eq!(v["input_kind"], "file");
+    assert_eq!(v["points_in_input"], 124_668);
+    assert!(v["labels"].as_str().unwrap().ends_with("000000.label"), "{v}");
+    positive(&v, "forward_ms");
+    // Not measured: null, never NaN.
+    assert!(v["train_step_ms"].is_null() && v["gemm_gflops"].is_null(), "{v}");
+}
+
+#[test]
+fn bad_arguments_are_one_error_line() {
+    assert!(run_fails(&["bench", "--model", "nope"]).contains("nope"));
+    assert!(run_fails(&["bench", "--model", "frnet-tiny", "--iters", "0"]).contains("--iters"));
+    let line = run_fails(&["bench", "--model", "frnet-tiny", "--input", "/nonexistent/x.bin"]);
+    assert!(line.contains("/nonexistent/x.bin"), "{line}");
+}
