@@ -9,6 +9,11 @@ use std::process::ExitCode;
 use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 
+/// mimalloc instead of glibc malloc: candle allocates a fresh tensor buffer per op, and glibc
+/// returns large ones to the kernel, so every first write page-faults (cpu-performance.md §2).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod cmd;
 mod progress;
 mod render;
@@ -35,6 +40,12 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Apply one augmentation (flip ... range_interp) or a whole pipeline to a scan; optionally draw it.
     Augment(Box<cmd::augment::Args>),
+    /// Train FRNet from a TOML run file (progress, validation, best/last checkpoints, resume).
+    Train(cmd::train::Args),
+    /// Score a checkpoint on a labelled split (test-time RangeInterpolation, optional TTA, both mIoUs).
+    Eval(Box<cmd::eval::Args>),
+    /// Predict scan files with a checkpoint and write raw-id .label files (optionally coloured PLY).
+    Infer(Box<cmd::infer::Args>),
     /// Score prediction .label files against ground truth (mIoU in SK-API and mmdet3d conventions).
     EvalLabels(cmd::eval_labels::Args),
     /// Parameters per block and forward compute (GMAC) of a model preset.
@@ -59,6 +70,9 @@ fn main() -> ExitCode {
         Command::Synth(args) => cmd::synth::run(args, cli.quiet),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::Augment(args) => cmd::augment::run(*args),
+        Command::Train(args) => cmd::train::run(args, cli.quiet),
+        Command::Eval(args) => cmd::eval::run(*args, cli.quiet),
+        Command::Infer(args) => cmd::infer::run(*args, cli.quiet),
         Command::EvalLabels(args) => cmd::eval_labels::run(args),
         Command::Params(args) => cmd::params::run(args),
         Command::Bench(args) => cmd::bench::run(args, cli.quiet),

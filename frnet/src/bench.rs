@@ -7,6 +7,7 @@
 //! counted as 3× the forward: backward costs about two forwards, one for the input gradients and
 //! one for the weight gradients; the loss and the optimiser are not counted.
 
+use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use candle_core::{DType, Device, Result, Tensor};
@@ -19,6 +20,7 @@ use crate::data::LabelMap;
 use crate::model::flops::forward_macs_batch;
 use crate::model::{init, Frnet, ModelConfig};
 use crate::optim::{AdamW, AdamWConfig};
+use crate::params::is_parameter;
 use crate::synth::{Profile, SynthConfig, SynthError, SynthSequence};
 use crate::train::{frnet_loss, LossConfig};
 
@@ -32,6 +34,34 @@ pub fn build_model(cfg: &ModelConfig, seed: u64, device: &Device) -> Result<(Var
     let model = Frnet::new(vb, cfg)?;
     init::initialise(&varmap, seed)?;
     Ok((varmap, model))
+}
+
+/// A second [`Frnet`] over the same storage as `varmap`'s variables for inference: parameters are
+/// detached, so no op records its inputs and every activation is freed as soon as the next layer
+/// has read it (candle has no `no_grad` mode; over the variables themselves an evaluation
+/// forward keeps the whole graph alive until its output is dropped — several GB for the paper
+/// model). Weight updates of the training model show through; BN running statistics are shared.
+pub fn inference_model(varmap: &VarMap, cfg: &ModelConfig, device: &Device) -> Result<Frnet> {
+    let tensors: HashMap<String, Tensor> = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(name, var)| {
+            let t = if is_parameter(name) { var.as_tensor().detach() } else { var.as_tensor().clone() };
+            (name.clone(), t)
+        })
+        .collect();
+    Frnet::new(VarBuilder::from_tensors(tensors, DType::F32, device), cfg)
+}
+
+/// The process's peak resident memory so far in MiB (`VmHWM` of `/proc/self/status`); `None`
+/// where that file does not exist.
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 /// Scan 0 of synthetic sequence 0 of `profile` with `seed`, in memory; its labels are
@@ -127,7 +157,10 @@ impl StepTimes {
 pub struct ModelBench {
     pub cfg: ModelConfig,
     pub varmap: VarMap,
+    /// Trained by [`Self::train_step`].
     pub model: Frnet,
+    /// The same weights, detached, for [`Self::forward`] (see [`inference_model`]).
+    pub inference: Frnet,
     opt: AdamW,
     loss: LossConfig,
     lr: f64,
@@ -137,15 +170,24 @@ impl ModelBench {
     /// Builds `cfg` with seeded weights and the authors' AdamW (design §7) at its base rate.
     pub fn new(cfg: &ModelConfig, seed: u64, device: &Device) -> Result<Self> {
         let (varmap, model) = build_model(cfg, seed, device)?;
+        let inference = inference_model(&varmap, cfg, device)?;
         let adamw = AdamWConfig::default();
         let opt = AdamW::new(&varmap, adamw)?;
-        Ok(Self { cfg: cfg.clone(), varmap, model, opt, loss: LossConfig::default(), lr: adamw.lr })
+        Ok(Self {
+            cfg: cfg.clone(),
+            varmap,
+            model,
+            inference,
+            opt,
+            loss: LossConfig::default(),
+            lr: adamw.lr,
+        })
     }
 
-    /// One evaluation forward; returns its time.
+    /// One evaluation forward of the inference model; returns its time.
     pub fn forward(&self, batch: &Batch) -> Result<Duration> {
         let t = Instant::now();
-        let out = self.model.forward_t(batch, false)?;
+        let out = self.inference.forward_t(batch, false)?;
         batch.points.device().synchronize()?;
         let d = t.elapsed();
         drop(out);
@@ -246,6 +288,10 @@ pub struct BenchReport {
     /// All timed runs, for the curious.
     pub forward_runs_ms: Vec<f64>,
     pub train_step_runs_ms: Vec<f64>,
+    /// Peak resident memory of the process after the forward runs and after the training steps
+    /// (Linux `VmHWM`; it only grows, so the second includes the first).
+    pub forward_peak_rss_mib: Option<f64>,
+    pub train_peak_rss_mib: Option<f64>,
 }
 
 /// The median of `xs`, `None` when empty or not finite.
@@ -301,6 +347,7 @@ pub fn run(
             forward.push(ms(d));
         }
     }
+    let forward_peak_rss_mib = peak_rss_mib();
     let mut steps: Vec<StepTimes> = Vec::new();
     if opts.train && batch.labels.is_some() {
         for run in 0..runs {
@@ -312,6 +359,7 @@ pub fn run(
             }
         }
     }
+    let train_peak_rss_mib = if steps.is_empty() { None } else { peak_rss_mib() };
     let part = |f: fn(&StepTimes) -> Duration| median(&steps.iter().map(|s| ms(f(s))).collect::<Vec<_>>());
     let train_steps: Vec<f64> = steps.iter().map(|s| ms(s.total())).collect();
     let forward_ms = median(&forward);
@@ -345,6 +393,8 @@ pub fn run(
         gemm_gflops: rate(opts.gemm.gflop(), gemm_ms),
         forward_runs_ms: forward,
         train_step_runs_ms: train_steps,
+        forward_peak_rss_mib,
+        train_peak_rss_mib,
     })
 }
 
@@ -392,6 +442,25 @@ mod tests {
             .collect();
         let labels = (0..n).map(|_| raw[rng.random_range(0..raw.len())]).collect();
         Scan::from_xyzi(xyzi).with_labels(labels, None).unwrap()
+    }
+
+    #[test]
+    fn inference_model_shares_weights_and_records_no_graph() {
+        let cfg = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
+        let scan = with_train_labels(random_scan(300), DatasetKind::SemanticKitti.label_map(), 20, 19);
+        let batch = Batch::new(&[scan], &cfg, &Device::Cpu).unwrap();
+        let mut bench = ModelBench::new(&cfg, 3, &Device::Cpu).unwrap();
+        let logits = |m: &Frnet| m.forward_t(&batch, false).unwrap().points.unwrap();
+        let (a, b) = (logits(&bench.model), logits(&bench.inference));
+        assert!(a.track_op() && !b.track_op());
+        let same = |a: &Tensor, b: &Tensor| {
+            a.sub(b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+        };
+        assert_eq!(same(&a, &b), 0.0);
+        // A training step (weights and BN statistics change) shows through.
+        bench.train_step(&batch).unwrap();
+        let (a, b) = (logits(&bench.model), logits(&bench.inference));
+        assert_eq!(same(&a, &b), 0.0);
     }
 
     #[test]

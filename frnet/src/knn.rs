@@ -62,7 +62,7 @@ impl KnnConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), KnnError> {
         let bad = |field, value: String, reason| Err(KnnError::Config { field, value, reason });
-        if self.search == 0 || self.search % 2 == 0 {
+        if self.search == 0 || self.search.is_multiple_of(2) {
             return bad("search", self.search.to_string(), "must be odd and at least 1");
         }
         if self.k == 0 || self.k > self.search * self.search {

@@ -219,7 +219,7 @@ fn print_text(args: &Args, kind: DatasetKind, source: &Source, r: &BenchReport) 
     );
     println!("batch collation (host):    {:>10.1} ms", r.batch_prepare_ms);
     println!(
-        "forward (eval):            {:>10} ms  {:>12} points/s  {:.1} GFLOP -> {} GFLOP/s",
+        "forward (eval, no graph): {:>10} ms  {:>12} points/s  {:.1} GFLOP -> {} GFLOP/s",
         opt(r.forward_ms, 1),
         opt(r.points_per_s, 0),
         r.forward_gflop,
@@ -241,6 +241,11 @@ fn print_text(args: &Args, kind: DatasetKind, source: &Source, r: &BenchReport) 
             opt(r.train_optimiser_ms, 1)
         );
     }
+    println!(
+        "peak resident memory: {} MiB after the forward runs, {} MiB after the training steps",
+        opt(r.forward_peak_rss_mib, 0),
+        opt(r.train_peak_rss_mib, 0)
+    );
     let g = r.gemm_shape;
     println!(
         "gemm f32 [{}x{}]@[{}x{}]: {:>7} ms = {} GFLOP/s (candle matmul, same run)",

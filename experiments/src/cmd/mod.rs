@@ -2,10 +2,13 @@
 
 pub mod augment;
 pub mod bench;
+pub mod eval;
 pub mod eval_labels;
+pub mod infer;
 pub mod inspect;
 pub mod params;
 pub mod synth;
+pub mod train;
 
 use std::path::{Path, PathBuf};
 

@@ -2,6 +2,11 @@
 //! the network, predictions of created points dropped), optional TTA, KNN post-processing for
 //! per-pixel models, and confusion matrices in both mIoU conventions.
 
+mod load;
 mod predict;
 
+#[cfg(test)]
+mod tests;
+
+pub use load::{load_model, LoadedModel};
 pub use predict::{evaluate, predict_scan, EvalReport, Prediction, Predictor};

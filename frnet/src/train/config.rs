@@ -29,6 +29,11 @@ pub struct DataConfig {
     pub max_train_scans: Option<usize>,
     #[serde(default)]
     pub max_val_scans: Option<usize>,
+    /// Randomly keep at most this many points of every training scan before augmentation (our
+    /// CPU-scale measure; the authors' first version kept 90 % with PointSample). Evaluation
+    /// always sees every point.
+    #[serde(default)]
+    pub max_points: Option<usize>,
 }
 
 /// The model: a preset by name for the dataset, with optional field overrides (any
@@ -172,6 +177,9 @@ impl TrainConfig {
         self.optimizer.validate().map_err(|e| format!("[optimizer] {e}"))?;
         self.schedule.validate().map_err(|e| format!("[schedule] {e}"))?;
         self.eval.knn.validate().map_err(|e| format!("[eval.knn] {e}"))?;
+        if self.data.max_points == Some(0) {
+            return Err("data.max_points: must be at least 1".into());
+        }
         if self.train.steps == 0 {
             return Err("loop.steps: must be at least 1".into());
         }

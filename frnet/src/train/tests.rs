@@ -5,6 +5,7 @@ use candle_nn::{VarBuilder, VarMap};
 use mixing::Scan;
 
 use super::*;
+use crate::train::Event;
 use crate::batch::Batch;
 use crate::data::DatasetKind;
 use crate::metrics::ConfusionMatrix;
@@ -81,88 +82,102 @@ fn tiny_model_overfits_one_synthetic_scan() {
     assert!(report.miou_present >= 0.9, "training-set mIoU {:.3} < 0.9\n{}", report.miou_present, report.to_table());
 }
 
-#[test]
-#[ignore]
-fn profile_tiny_step() {
-    use std::time::Instant;
-    let synth = generate_scan(&SynthConfig::default(), 0, 0).unwrap().scan;
-    let map = DatasetKind::SemanticKitti.label_map();
-    let mut scan = subsample(&synth, 8);
-    scan.semantic = Some(map.to_train_slice(scan.semantic.as_ref().unwrap()));
-    let cfg = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
-    let vm = VarMap::new();
-    let model = Frnet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg).unwrap();
-    let batch = Batch::new(std::slice::from_ref(&scan), &cfg, &Device::Cpu).unwrap();
-    for _ in 0..2 {
-        let t = Instant::now();
-        let out = model.forward_t(&batch, true).unwrap();
-        let t1 = t.elapsed();
-        let target = batch.pixel_label_tensor().unwrap().unwrap();
-        let pt = batch.label_tensor().unwrap().unwrap();
-        let (_, lg) = &out.frustum[0];
-        let t = Instant::now();
-        let _ = crate::loss::cross_entropy(out.points.as_ref().unwrap(), &pt, 19, Default::default()).unwrap();
-        let a = t.elapsed();
-        let t = Instant::now();
-        let _ = crate::loss::cross_entropy_2d(lg, &target, 19, Default::default()).unwrap();
-        let b = t.elapsed();
-        let t = Instant::now();
-        let _ = crate::loss::lovasz_softmax(lg, &target, 19).unwrap();
-        let c = t.elapsed();
-        let t = Instant::now();
-        let _ = crate::loss::boundary_loss(lg, &target).unwrap();
-        let d = t.elapsed();
-        let t = Instant::now();
-        let (loss, _) = frnet_loss(&out, &batch, &LossConfig::default(), 19).unwrap();
-        let e = t.elapsed();
-        let t = Instant::now();
-        let _g = loss.backward().unwrap();
-        let f = t.elapsed();
-        let out = model.forward_t(&batch, true).unwrap();
-        let t = Instant::now();
-        let _ = crate::loss::cross_entropy(out.points.as_ref().unwrap(), &pt, 19, Default::default()).unwrap().backward().unwrap();
-        eprintln!("  point-CE-only backward {:?}", t.elapsed());
-        let out = model.forward_t(&batch, true).unwrap();
-        let t = Instant::now();
-        let _ = crate::loss::cross_entropy_2d(&out.frustum[0].1, &target, 19, Default::default()).unwrap().backward().unwrap();
-        eprintln!("  head-0 CE-only backward {:?}", t.elapsed());
-        let out = model.forward_t(&batch, true).unwrap();
-        let t = Instant::now();
-        let _ = crate::loss::lovasz_softmax(&out.frustum[1].1, &target, 19).unwrap().backward().unwrap();
-        eprintln!("  head-2 lovasz-only backward {:?}", t.elapsed());
-        let out = model.forward_t(&batch, true).unwrap();
-        let t = Instant::now();
-        let _ = crate::loss::boundary_loss(&out.frustum[1].1, &target).unwrap().backward().unwrap();
-        eprintln!("  head-2 boundary-only backward {:?}", t.elapsed());
-        eprintln!("fwd {t1:?} ce {a:?} ce2d {b:?} lovasz {c:?} boundary {d:?} total loss {e:?} backward {f:?}");
+/// The real SemanticKITTI sample frame 00/000000, or `None` (with a notice) without the data.
+fn real_scan() -> Option<Scan> {
+    let root = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/semantickitti-sample"));
+    let seq = root.join("sequences/00");
+    if !seq.is_dir() {
+        eprintln!("skipping: ../shared/data/semantickitti-sample not found");
+        return None;
     }
+    let kind = DatasetKind::SemanticKitti;
+    let mut scan =
+        crate::data::load_scan(kind, &seq.join("velodyne/000000.bin"), Some(&seq.join("labels/000000.label"))).unwrap();
+    scan.semantic = Some(kind.label_map().to_train_slice(scan.semantic.as_ref().unwrap()));
+    Some(scan)
 }
 
 #[test]
-#[ignore]
-fn profile_conv() {
-    use candle_core::{Module, Tensor, Var};
-    use std::time::Instant;
-    for (cin, cout, h, w, k, s) in [(16, 16, 16, 128, 3, 1), (16, 16, 16, 128, 3, 2), (80, 32, 16, 128, 3, 1), (16, 20, 16, 128, 1, 1), (32, 32, 32, 256, 3, 1)] {
-        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (1, cin, h, w), &Device::Cpu).unwrap()).unwrap();
-        let vm = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
-        let conv = candle_nn::conv2d_no_bias(cin, cout, k, candle_nn::Conv2dConfig { padding: k / 2, stride: s, ..Default::default() }, vb).unwrap();
-        for _ in 0..2 {
-            let t = Instant::now();
-            let y = conv.forward(x.as_tensor()).unwrap();
-            let f = t.elapsed();
-            let t = Instant::now();
-            let _g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            eprintln!("{cin}->{cout} {h}x{w} k{k} s{s}: fwd {f:?} bwd {:?}", t.elapsed());
-            let mine = crate::model::conv::Conv::new(cin, cout, k, s, false, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
-            let t = Instant::now();
-            let y2 = mine.forward(x.as_tensor()).unwrap();
-            let f = t.elapsed();
-            let diff = (&y2 - &y).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-            let t = Instant::now();
-            let _g = y2.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            eprintln!("   im2col: fwd {f:?} bwd {:?} max diff {diff}", t.elapsed());
-        }
-    }
+fn loss_decreases_on_a_real_scan() {
+    let Some(real) = real_scan() else { return };
+    // Every 8th of the 124,668 points keeps the test short; the authors' objective, unchanged.
+    let scan = subsample(&real, 8);
+    let cfg = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
+    let (losses, _) = fit(&cfg, &scan, 40, 0.01);
+    let first: f64 = losses[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;
+    eprintln!("real scan, {} points: mean loss of the first 5 steps {first:.3}, of the last 5 {last:.3}", scan.len());
+    assert!(last < 0.8 * first, "loss did not fall: {first:.3} → {last:.3}");
+}
+
+/// A whole run through the trainer on a synthetic dataset written to disk: events, both
+/// checkpoints, resume continuing at the saved step, and a NaN guard that names the step.
+#[test]
+fn trainer_runs_checkpoints_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("synth");
+    let synth = SynthConfig { sequences: 2, scans_per_sequence: 2, ..Default::default() };
+    crate::synth::write_dataset(&synth, &data, &mut |_, _| {}).unwrap();
+    let text = format!(
+        r#"
+output = "{out}"
+[data]
+dataset = "semantickitti"
+root = "{root}"
+train_sequences = ["00"]
+val_sequences = ["01"]
+max_points = 3000
+[model]
+preset = "frnet-tiny"
+[loop]
+steps = 4
+batch_size = 2
+val_every = 2
+log_every = 1
+"#,
+        out = dir.path().join("run").display(),
+        root = data.display()
+    );
+    let cfg = TrainConfig::from_toml(&text, "test.toml").unwrap();
+    let mut events = Vec::new();
+    let mut trainer = Trainer::new(cfg.clone()).unwrap();
+    let mut obs = |e: &Event| events.push(serde_json::to_value(e).unwrap()["type"].as_str().unwrap().to_string());
+    trainer.run(&mut obs).unwrap();
+    assert_eq!(events.iter().filter(|t| *t == "step").count(), 4);
+    assert_eq!(events.iter().filter(|t| *t == "eval").count(), 2);
+    let last = dir.path().join("run/checkpoints/last");
+    assert!(last.join("model.safetensors").is_file() && dir.path().join("run/checkpoints/best").is_dir());
+    let lines = std::fs::read_to_string(dir.path().join("run/events.jsonl")).unwrap();
+    assert!(lines.lines().all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()));
+    // Resume: the step comes back and a longer run goes on from it.
+    let mut more = cfg.clone();
+    more.train.steps = 6;
+    let mut resumed = Trainer::new(more).unwrap();
+    resumed.resume(&last).unwrap();
+    assert_eq!(resumed.step, 4);
+    let mut steps = Vec::new();
+    resumed.run(&mut |e: &Event| if let Event::Step { step, .. } = e { steps.push(*step) }).unwrap();
+    assert_eq!(steps, vec![5, 6]);
+    // NaN inputs stop the run with a message naming the step (the loss or, where BN turns the
+    // NaN into a finite loss, the gradient norm is not finite).
+    let mut bad = Trainer::new(cfg).unwrap();
+    let mut batch = bad.batch_for_step(0).unwrap();
+    batch.points = (batch.points * f64::NAN).unwrap();
+    let err = bad.train_step(&batch).unwrap_err().to_string();
+    assert!(err.starts_with("step 0: the ") && err.contains("NaN") && err.ends_with("stopping"), "{err}");
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    let base = "output = \"x\"\n[data]\ndataset = \"semantickitti\"\nroot = \"r\"\n[model]\npreset = \"frnet-tiny\"\n";
+    let err = |extra: &str| TrainConfig::from_toml(&format!("{base}{extra}"), "run.toml").unwrap_err();
+    assert!(err("[loop]\nsteps = 0\n").contains("loop.steps"), "{}", err("[loop]\nsteps = 0\n"));
+    assert!(err("[model.overrides]\nwidth = 3\n").contains("model.overrides.width"));
+    assert!(err("[loop]\ngrad_clip = -1.0\n").contains("loop.grad_clip"));
+    assert!(err("[loop]\nbogus = 1\n").contains("bogus"));
+    let e = TrainConfig::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
+    assert!(e.contains("model.preset") && e.starts_with("run.toml"), "{e}");
+    // A Tab. 4 row by override.
+    let ok = TrainConfig::from_toml(&format!("{base}[model.overrides]\npoint_fusion = false\naux_heads = [0]\n"), "r").unwrap();
+    assert!(!ok.model.build(DatasetKind::SemanticKitti).unwrap().point_fusion);
 }

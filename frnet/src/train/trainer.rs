@@ -67,6 +67,9 @@ pub struct Trainer {
     pub model_cfg: ModelConfig,
     pub varmap: VarMap,
     pub model: Frnet,
+    /// The same weights without autograd tracking, for validation (see
+    /// [`crate::bench::inference_model`]).
+    eval_model: Frnet,
     pub optimizer: AdamW,
     schedule: OneCycle,
     train: ScanSet,
@@ -93,6 +96,8 @@ impl Trainer {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let model = Frnet::new(vb, &model_cfg).map_err(|e| TrainError::Config(format!("model: {e}")))?;
         init::initialise(&varmap, cfg.train.seed).map_err(|e| TrainError::Config(format!("init: {e}")))?;
+        let eval_model = crate::bench::inference_model(&varmap, &model_cfg, &device)
+            .map_err(|e| TrainError::Config(format!("model: {e}")))?;
         let optimizer = AdamW::new(&varmap, cfg.optimizer).map_err(|e| TrainError::Config(format!("optimizer: {e}")))?;
         let schedule = OneCycle::new(cfg.schedule, cfg.train.steps);
         let train = ScanSet::open(&cfg.data, Split::Train)?;
@@ -108,7 +113,7 @@ impl Trainer {
             None
         };
         let pipeline = train_pipeline(&cfg.augment, cfg.data.dataset, &model_cfg).map_err(TrainError::Config)?;
-        Ok(Self { cfg, model_cfg, varmap, model, optimizer, schedule, train, val, pipeline, step: 0, best: None, device, events: None })
+        Ok(Self { cfg, model_cfg, varmap, model, eval_model, optimizer, schedule, train, val, pipeline, step: 0, best: None, device, events: None })
     }
 
     /// Continues from a checkpoint: weights, optimiser moments, step and best metric.
@@ -147,7 +152,13 @@ impl Trainer {
             .into_par_iter()
             .map(|j| {
                 let k = step * b + j;
-                let scan = self.train.load_scan(sample_index(seed, k, self.train.len()))?;
+                let mut scan = self.train.load_scan(sample_index(seed, k, self.train.len()))?;
+                if let Some(max) = self.cfg.data.max_points.filter(|&m| m < scan.len()) {
+                    let mut rng = mixing::sample_rng(seed ^ 0x5eed_0f90_17, k);
+                    let mut keep = rand::seq::index::sample(&mut rng, scan.len(), max).into_vec();
+                    keep.sort_unstable();
+                    scan = scan.select(&keep);
+                }
                 let (_, out) = self
                     .pipeline
                     .run_sample(seed, k, &scan, &self.train)
@@ -184,7 +195,7 @@ impl Trainer {
     pub fn validate(&self) -> Result<Option<EvalReport>, TrainError> {
         let Some(val) = &self.val else { return Ok(None) };
         let interp = self.cfg.augment.range_interp.then(|| test_interp(self.cfg.data.dataset, self.model_cfg.ignore_index));
-        let p = Predictor { model: &self.model, eval: self.cfg.eval, interp, device: self.device.clone() };
+        let p = Predictor { model: &self.eval_model, eval: self.cfg.eval, interp, device: self.device.clone() };
         evaluate(&p, val, |_| {}).map(Some).map_err(|what| TrainError::Step { step: self.step, what: format!("validation: {what}") })
     }
 
@@ -231,17 +242,17 @@ impl Trainer {
             let step_s = t0.elapsed().as_secs_f64();
             let s = self.step;
             let log = self.cfg.train.log_every.max(1);
-            if s % log == 0 || s == total || s == 1 {
+            if s.is_multiple_of(log) || s == total || s == 1 {
                 let points = batch.num_points();
                 let ev = Event::Step { step: s, lr, loss, grad_norm, points, points_per_s: points as f64 / step_s, step_s };
                 self.emit(obs, ev)?;
             }
-            let val_now = self.cfg.train.val_every > 0 && s % self.cfg.train.val_every == 0;
+            let val_now = self.cfg.train.val_every > 0 && s.is_multiple_of(self.cfg.train.val_every);
             if val_now || s == total {
                 self.validate_and_keep(obs)?;
             }
             let ck = self.cfg.train.checkpoint_every;
-            if (ck > 0 && s % ck == 0) || val_now || s == total {
+            if (ck > 0 && s.is_multiple_of(ck)) || val_now || s == total {
                 self.save(obs, "last")?;
             }
         }
