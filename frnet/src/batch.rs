@@ -75,7 +75,10 @@ impl Batch {
             if with_labels {
                 let sem = scan.semantic.as_ref().unwrap();
                 if let Some(&bad) = sem.iter().find(|&&l| l as usize >= cfg.num_classes) {
-                    candle_core::bail!("scan {b}: label {bad} is not a training id below {}", cfg.num_classes);
+                    candle_core::bail!(
+                        "scan {b}: label {bad} is not a training id below {}",
+                        cfg.num_classes
+                    );
                 }
                 labels.extend_from_slice(sem);
             }
@@ -104,7 +107,10 @@ impl Batch {
             offsets.push(base + scan.len());
         }
         if cfg.point_features != 4 {
-            candle_core::bail!("model.point_features = {}: scans carry x, y, z, intensity (4)", cfg.point_features);
+            candle_core::bail!(
+                "model.point_features = {}: scans carry x, y, z, intensity (4)",
+                cfg.point_features
+            );
         }
         let n = rows.len();
         let points = Tensor::from_vec(feats, (n, 4), device)?;
@@ -151,7 +157,10 @@ impl Batch {
 
     /// The range-view input; an error for a frustum model's batch.
     pub fn range_image(&self) -> Result<&Tensor> {
-        self.range.as_ref().map(|r| &r.image).ok_or_else(|| candle_core::Error::msg("batch has no range image"))
+        self.range
+            .as_ref()
+            .map(|r| &r.image)
+            .ok_or_else(|| candle_core::Error::msg("batch has no range image"))
     }
 
     pub fn range_input(&self) -> Option<&RangeInput> {
@@ -177,7 +186,13 @@ impl Batch {
                 .collect(),
             None => {
                 let idx = self.cells(1);
-                frustum_pseudo_labels(labels, &idx.point_pixel, idx.num_pixels(), self.num_classes, self.ignore_index)
+                frustum_pseudo_labels(
+                    labels,
+                    &idx.point_pixel,
+                    idx.num_pixels(),
+                    self.num_classes,
+                    self.ignore_index,
+                )
             }
         })
     }

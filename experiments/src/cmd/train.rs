@@ -39,7 +39,8 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     cfg.validate().map_err(|e| anyhow!("{origin}: {e}"))?;
     if args.dry_run {
         let model = cfg.model.build(cfg.data.dataset).map_err(|e| anyhow!(e))?;
-        let pipeline = frnet::train::train_pipeline(&cfg.augment, cfg.data.dataset, &model).map_err(|e| anyhow!(e))?;
+        let pipeline =
+            frnet::train::train_pipeline(&cfg.augment, cfg.data.dataset, &model).map_err(|e| anyhow!(e))?;
         println!("{}", toml::to_string_pretty(&cfg)?);
         println!("[resolved.model]\n{}", toml::to_string_pretty(&model)?);
         println!("[resolved.pipeline]\n{}", toml::to_string_pretty(pipeline.config())?);
@@ -56,11 +57,22 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     let mut observer = |e: &Event| match e {
         Event::Step { step, lr, loss, points_per_s, .. } => {
             bar.set_position(*step);
-            bar.set_message(format!("loss {:.3} lr {:.2e} {:.0} pts/s{last_eval}", loss.total, lr, points_per_s));
+            bar.set_message(format!(
+                "loss {:.3} lr {:.2e} {:.0} pts/s{last_eval}",
+                loss.total, lr, points_per_s
+            ));
         }
         Event::Eval { step, miou_sk_api, miou_present, .. } => {
-            last_eval = format!(" | val mIoU {:.1} % (present) {:.1} % (SK-API)", 100.0 * miou_present, 100.0 * miou_sk_api);
-            bar.println(format!("step {step}: validation mIoU {:.2} % present classes, {:.2} % SK-API (all classes)", 100.0 * miou_present, 100.0 * miou_sk_api));
+            last_eval = format!(
+                " | val mIoU {:.1} % (present) {:.1} % (SK-API)",
+                100.0 * miou_present,
+                100.0 * miou_sk_api
+            );
+            bar.println(format!(
+                "step {step}: validation mIoU {:.2} % present classes, {:.2} % SK-API (all classes)",
+                100.0 * miou_present,
+                100.0 * miou_sk_api
+            ));
         }
         Event::Checkpoint { kind, path, .. } if *kind == "best" => {
             bar.println(format!("  best checkpoint → {}", path.display()));
@@ -71,7 +83,11 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     bar.finish_and_clear();
     let out = cfg.output.display();
     match best {
-        Some(m) => eprintln!("done: {} steps, best validation mIoU {:.2} % (present classes); run folder {out}", trainer.step, 100.0 * m),
+        Some(m) => eprintln!(
+            "done: {} steps, best validation mIoU {:.2} % (present classes); run folder {out}",
+            trainer.step,
+            100.0 * m
+        ),
         None => eprintln!("done: {} steps; run folder {out}", trainer.step),
     }
     Ok(())

@@ -22,7 +22,8 @@ pub fn load_model(dir: &Path, device: &Device) -> Result<LoadedModel, Checkpoint
     let cfg: ModelConfig = checkpoint::read_config(dir)?;
     let varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-    let model = Frnet::new(vb, &cfg).map_err(|e| CheckpointError::File {
+    // Building the model creates its variables in `varmap`, which the weights then fill.
+    Frnet::new(vb, &cfg).map_err(|e| CheckpointError::File {
         dir: dir.to_path_buf(),
         file: checkpoint::CONFIG_FILE,
         reason: format!("the model does not build: {e}"),

@@ -79,7 +79,8 @@ impl Predictor<'_> {
         };
         let originals = input.original_indices();
         let views = if self.eval.tta {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.eval.seed ^ seed_index.wrapping_mul(0x2545_f491_4f6c_dd1d));
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(self.eval.seed ^ seed_index.wrapping_mul(0x2545_f491_4f6c_dd1d));
             tta_views(&input, &mut rng)?
         } else {
             vec![input.clone()]
@@ -96,7 +97,8 @@ impl Predictor<'_> {
                 // [1, K, H, W] → per-pixel softmax → each point reads its pixel.
                 let p = candle_nn::ops::softmax(&logits, 1).map_err(err)?;
                 let (_, _, h, w) = p.dims4().map_err(err)?;
-                let rows = p.squeeze(0).and_then(|t| t.reshape((k, h * w))).and_then(|t| t.t()).map_err(err)?;
+                let rows =
+                    p.squeeze(0).and_then(|t| t.reshape((k, h * w))).and_then(|t| t.t()).map_err(err)?;
                 let rows = rows.contiguous().map_err(err)?;
                 if !self.eval.tta {
                     let flat: Vec<Vec<f32>> = rows.to_vec2().map_err(err)?;
@@ -125,12 +127,20 @@ impl Predictor<'_> {
     }
 
     /// RangeNet++ KNN over the view's range image at the model grid, and the nearest-pixel labels.
-    fn knn(&self, view: &Scan, batch: &Batch, pix_class: &[u32], h: usize, w: usize) -> Result<(Vec<u32>, Vec<u32>), String> {
+    fn knn(
+        &self,
+        view: &Scan,
+        batch: &Batch,
+        pix_class: &[u32],
+        h: usize,
+        w: usize,
+    ) -> Result<(Vec<u32>, Vec<u32>), String> {
         let cfg = &self.model.cfg;
         let grid = cfg.grid.grid().map_err(|e| e.to_string())?;
         let cells = grid.project_scan(view);
         let image = RangeImage::build(&grid, view, &cells);
-        let proj_range: Vec<f32> = image.range.iter().map(|&r| if r.is_finite() { r } else { -1.0 }).collect();
+        let proj_range: Vec<f32> =
+            image.range.iter().map(|&r| if r.is_finite() { r } else { -1.0 }).collect();
         let rowcol: Vec<(u32, u32)> = batch.rows.iter().zip(&batch.cols).map(|(&r, &c)| (r, c)).collect();
         let knn = knn_postprocess(
             &self.eval.knn,
@@ -144,7 +154,12 @@ impl Predictor<'_> {
             cfg.ignore_index,
         )
         .map_err(|e| e.to_string())?;
-        let near = batch.rows.iter().zip(&batch.cols).map(|(&r, &c)| pix_class[r as usize * w + c as usize]).collect();
+        let near = batch
+            .rows
+            .iter()
+            .zip(&batch.cols)
+            .map(|(&r, &c)| pix_class[r as usize * w + c as usize])
+            .collect();
         Ok((knn, near))
     }
 }
@@ -181,14 +196,23 @@ pub fn evaluate(p: &Predictor, set: &ScanSet, mut progress: impl FnMut(usize)) -
     let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
     for i in 0..set.len() {
         let scan = set.load_scan(i).map_err(|e| e.to_string())?;
-        let gt = scan.semantic.clone().ok_or_else(|| format!("{}: no labels to score against", set.refs[i].points.display()))?;
+        let gt = scan
+            .semantic
+            .clone()
+            .ok_or_else(|| format!("{}: no labels to score against", set.refs[i].points.display()))?;
         let pred = p.predict(&scan, i as u64)?;
         points.update(&gt, &pred.labels).map_err(|e| e.to_string())?;
         if let Some(n) = &pred.nearest {
-            nearest.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(&gt, n).map_err(|e| e.to_string())?;
+            nearest
+                .get_or_insert_with(|| ConfusionMatrix::new(classes))
+                .update(&gt, n)
+                .map_err(|e| e.to_string())?;
         }
         if let Some((pp, pt)) = &pred.pixels {
-            pixels.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(pt, pp).map_err(|e| e.to_string())?;
+            pixels
+                .get_or_insert_with(|| ConfusionMatrix::new(classes))
+                .update(pt, pp)
+                .map_err(|e| e.to_string())?;
         }
         progress(i + 1);
     }

@@ -53,7 +53,14 @@ pub struct Stage {
 }
 
 impl Stage {
-    pub fn new(cin: usize, cout: usize, blocks: usize, stride: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        blocks: usize,
+        stride: usize,
+        bn: f64,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let blocks = (0..blocks).map(|j| {
             let (cin, stride) = if j == 0 { (cin, stride) } else { (cout, 1) };
             BasicBlock::new(cin, cout, stride, bn, vb.pp(j))

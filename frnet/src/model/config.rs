@@ -183,10 +183,13 @@ impl ModelConfig {
 
     /// Output stride of every stage: 1, 2, 4, 8.
     pub fn stage_strides(&self) -> Vec<usize> {
-        self.strides.iter().scan(1, |s, &k| {
-            *s *= k;
-            Some(*s)
-        }).collect()
+        self.strides
+            .iter()
+            .scan(1, |s, &k| {
+                *s *= k;
+                Some(*s)
+            })
+            .collect()
     }
 
     /// Channels of X0, the backbone input: the fusion stem's output with FP, else the stem's.
@@ -212,7 +215,10 @@ impl ModelConfig {
         if self.ignore_index as usize >= self.num_classes {
             return bad(
                 "ignore_index",
-                format!("{} is not one of the {} logits (the ignore class is a logit in FRNet)", self.ignore_index, self.num_classes),
+                format!(
+                    "{} is not one of the {} logits (the ignore class is a logit in FRNet)",
+                    self.ignore_index, self.num_classes
+                ),
             );
         }
         self.grid.grid().map_err(|e| format!("model.grid: {e}"))?;
@@ -220,7 +226,10 @@ impl ModelConfig {
             return bad("point_features", format!("{} < 3 (x, y, z are needed)", self.point_features));
         }
         if self.encoder_channels.len() != 4 {
-            return bad("encoder_channels", format!("has {} entries, the FFE has 4 linears", self.encoder_channels.len()));
+            return bad(
+                "encoder_channels",
+                format!("has {} entries, the FFE has 4 linears", self.encoder_channels.len()),
+            );
         }
         if self.stem_channels.is_empty() {
             return bad("stem_channels", "is empty".into());
@@ -237,7 +246,8 @@ impl ModelConfig {
         if self.fuse_channels.is_empty() || self.point_fuse_channels.is_empty() {
             return bad("fuse_channels", "the head fusion needs at least one layer".into());
         }
-        let zero = [&self.encoder_channels, &self.stem_channels, &self.fuse_channels, &self.point_fuse_channels];
+        let zero =
+            [&self.encoder_channels, &self.stem_channels, &self.fuse_channels, &self.point_fuse_channels];
         if self.channels == 0 || self.compression_channels == 0 || zero.iter().any(|v| v.contains(&0)) {
             return bad("channels", "a layer has 0 channels".into());
         }

@@ -8,8 +8,8 @@
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Module, Result, Shape, Tensor, WithDType};
-use rayon::prelude::*;
 use candle_nn::{Init, VarBuilder};
+use rayon::prelude::*;
 
 /// A square-kernel convolution with "same"-style padding `k / 2` (or 0), stride 1 or 2.
 #[derive(Debug, Clone)]
@@ -24,7 +24,14 @@ pub struct Conv {
 impl Conv {
     /// Fetches `weight` (and `bias`) from `vb`; initial values are re-drawn by
     /// [`super::init::initialise`].
-    pub fn new(cin: usize, cout: usize, kernel: usize, stride: usize, bias: bool, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        kernel: usize,
+        stride: usize,
+        bias: bool,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let weight = vb.get_with_hints((cout, cin, kernel, kernel), "weight", Init::Const(0.0))?;
         let bias = if bias { Some(vb.get_with_hints(cout, "bias", Init::Const(0.0))?) } else { None };
         Ok(Self { weight, bias, kernel, stride, padding: kernel / 2 })
@@ -194,11 +201,15 @@ mod tests {
     #[test]
     fn matches_candle_conv2d_forward_and_gradients() {
         let dev = Device::Cpu;
-        for (cin, cout, h, w, k, s, bias) in
-            [(3, 4, 5, 7, 3, 1, false), (2, 3, 6, 8, 3, 2, true), (4, 2, 4, 6, 1, 2, false), (3, 5, 4, 6, 1, 1, true)]
-        {
+        for (cin, cout, h, w, k, s, bias) in [
+            (3, 4, 5, 7, 3, 1, false),
+            (2, 3, 6, 8, 3, 2, true),
+            (4, 2, 4, 6, 1, 2, false),
+            (3, 5, 4, 6, 1, 1, true),
+        ] {
             let vm = VarMap::new();
-            let mine = Conv::new(cin, cout, k, s, bias, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
+            let mine =
+                Conv::new(cin, cout, k, s, bias, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
             for var in vm.all_vars() {
                 var.set(&Tensor::randn(0f64, 1.0, var.shape(), &dev).unwrap()).unwrap();
             }

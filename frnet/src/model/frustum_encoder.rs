@@ -34,12 +34,18 @@ impl FrustumEncoder {
         let input = cfg.point_features + 4;
         let c = &cfg.encoder_channels;
         let widths = [input, c[0], c[1], c[2]];
-        let layers = (0..3).map(|i| LinearBnRelu::new(widths[i], widths[i + 1], cfg.bn_momentum, vb.pp("feat_layers").pp(i)));
+        let layers = (0..3).map(|i| {
+            LinearBnRelu::new(widths[i], widths[i + 1], cfg.bn_momentum, vb.pp("feat_layers").pp(i))
+        });
         Ok(Self {
             pre_norm: batch_norm(input, cfg.bn_momentum, vb.pp("pre_norm"))?,
             layers: layers.collect::<Result<_>>()?,
             last: candle_nn::linear(c[2], c[3], vb.pp("feat_layers").pp(3))?,
-            compression: candle_nn::linear(c[3], cfg.compression_channels, vb.pp("compression_layers").pp(0))?,
+            compression: candle_nn::linear(
+                c[3],
+                cfg.compression_channels,
+                vb.pp("compression_layers").pp(0),
+            )?,
         })
     }
 

@@ -15,13 +15,25 @@ pub struct FrustumToPoint {
 }
 
 impl FrustumToPoint {
-    pub fn new(image_channels: usize, point_channels: usize, out: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        image_channels: usize,
+        point_channels: usize,
+        out: usize,
+        bn: f64,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         Ok(Self { mlp: LinearBnRelu::new(image_channels + point_channels, out, bn, vb)? })
     }
 
     /// # Shapes
     /// `image [B, C, h, w]`, `points [N, Cq]` → `[N, out]`
-    pub fn forward_t(&self, image: &Tensor, points: &Tensor, index: &FrustumIndex, train: bool) -> Result<Tensor> {
+    pub fn forward_t(
+        &self,
+        image: &Tensor,
+        points: &Tensor,
+        index: &FrustumIndex,
+        train: bool,
+    ) -> Result<Tensor> {
         let from_image = gather_points(image, index)?;
         self.mlp.forward_t(&Tensor::cat(&[&from_image, points], 1)?, train)
     }
@@ -34,13 +46,25 @@ pub struct PointToFrustum {
 }
 
 impl PointToFrustum {
-    pub fn new(point_channels: usize, image_channels: usize, out: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        point_channels: usize,
+        image_channels: usize,
+        out: usize,
+        bn: f64,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         Ok(Self { conv: ConvBnAct::new(point_channels + image_channels, out, 3, 1, Act::HSwish, bn, vb)? })
     }
 
     /// # Shapes
     /// `points [N, Cq]`, `image [B, C, h, w]` → `[B, out, h, w]`
-    pub fn forward_t(&self, points: &Tensor, image: &Tensor, index: &FrustumIndex, train: bool) -> Result<Tensor> {
+    pub fn forward_t(
+        &self,
+        points: &Tensor,
+        image: &Tensor,
+        index: &FrustumIndex,
+        train: bool,
+    ) -> Result<Tensor> {
         let pooled = points_to_image_max(points, index)?;
         self.conv.forward_t(&Tensor::cat(&[&pooled, image], 1)?, train)
     }

@@ -41,7 +41,8 @@ pub fn rule_for(name: &str, shape: &[usize], shapes: &HashMap<String, Vec<usize>
             InitRule::Normal((2.0 / fan_out as f32).sqrt())
         }
         _ => {
-            let weight = if leaf == "bias" { shapes.get(&format!("{prefix}.weight")) } else { Some(&shape.to_vec()) };
+            let weight =
+                if leaf == "bias" { shapes.get(&format!("{prefix}.weight")) } else { Some(&shape.to_vec()) };
             let fan_in: usize = weight.map(|w| w[1..].iter().product()).unwrap_or(1);
             InitRule::Uniform(1.0 / (fan_in.max(1) as f32).sqrt())
         }
@@ -56,7 +57,8 @@ fn name_hash(name: &str) -> u64 {
 /// Re-draws every variable of `varmap` by [`rule_for`] from `seed`.
 pub fn initialise(varmap: &VarMap, seed: u64) -> Result<()> {
     let data = varmap.data().lock().unwrap();
-    let shapes: HashMap<String, Vec<usize>> = data.iter().map(|(k, v)| (k.clone(), v.dims().to_vec())).collect();
+    let shapes: HashMap<String, Vec<usize>> =
+        data.iter().map(|(k, v)| (k.clone(), v.dims().to_vec())).collect();
     for (name, var) in data.iter() {
         let shape = var.dims().to_vec();
         let n: usize = shape.iter().product();

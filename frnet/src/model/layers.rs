@@ -36,7 +36,15 @@ pub struct ConvBnAct {
 
 impl ConvBnAct {
     /// A `k × k` conv with "same" padding at stride 1 (halving at stride 2).
-    pub fn new(cin: usize, cout: usize, k: usize, stride: usize, act: Act, bn: f64, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        act: Act,
+        bn: f64,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let conv = Conv::new(cin, cout, k, stride, false, vb.pp("conv"))?;
         Ok(Self { conv, bn: batch_norm(cout, bn, vb.pp("bn"))?, act })
     }
@@ -81,7 +89,8 @@ pub struct Mlp {
 
 impl Mlp {
     pub fn new(channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
-        let layers = channels.windows(2).enumerate().map(|(i, c)| LinearBnRelu::new(c[0], c[1], bn, vb.pp(i)));
+        let layers =
+            channels.windows(2).enumerate().map(|(i, c)| LinearBnRelu::new(c[0], c[1], bn, vb.pp(i)));
         Ok(Self { layers: layers.collect::<Result<_>>()? })
     }
 
@@ -98,8 +107,10 @@ pub struct ConvStack {
 
 impl ConvStack {
     pub fn new(channels: &[usize], bn: f64, vb: VarBuilder) -> Result<Self> {
-        let layers =
-            channels.windows(2).enumerate().map(|(i, c)| ConvBnAct::new(c[0], c[1], 3, 1, Act::HSwish, bn, vb.pp(i)));
+        let layers = channels
+            .windows(2)
+            .enumerate()
+            .map(|(i, c)| ConvBnAct::new(c[0], c[1], 3, 1, Act::HSwish, bn, vb.pp(i)));
         Ok(Self { layers: layers.collect::<Result<_>>()? })
     }
 

@@ -101,7 +101,12 @@ impl Frnet {
                 })
             });
             let point_fusion = if cfg.fusion_head {
-                Some(PointFusion::new(c * (levels + 1), &cfg.point_fuse_channels, bn, bb.pp("point_fuse_layers"))?)
+                Some(PointFusion::new(
+                    c * (levels + 1),
+                    &cfg.point_fuse_channels,
+                    bn,
+                    bb.pp("point_fuse_layers"),
+                )?)
             } else {
                 None
             };
@@ -112,7 +117,12 @@ impl Frnet {
                 fusion_stem: PointToFrustum::new(c, stem_out, c, bn, bb.pp("fusion_stem"))?,
                 fusions: fusions.collect::<Result<_>>()?,
                 point_fusion,
-                head: PointHead::new([x_fused, q_fused, enc[2], enc[1], enc[0]], cfg.num_classes, bn, vb.pp("decode_head"))?,
+                head: PointHead::new(
+                    [x_fused, q_fused, enc[2], enc[1], enc[0]],
+                    cfg.num_classes,
+                    bn,
+                    vb.pp("decode_head"),
+                )?,
             })
         } else {
             None

@@ -50,9 +50,17 @@ pub(crate) fn random_scan(n: usize, classes: u32, seed: u64) -> Scan {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let xyzi = (0..n)
         .map(|_| {
-            let (yaw, pitch, r) =
-                (rng.random_range(-3.1f32..3.1), rng.random_range(-0.4f32..0.04), rng.random_range(2f32..40.0));
-            [r * pitch.cos() * yaw.cos(), r * pitch.cos() * yaw.sin(), r * pitch.sin(), rng.random_range(0f32..1.0)]
+            let (yaw, pitch, r) = (
+                rng.random_range(-3.1f32..3.1),
+                rng.random_range(-0.4f32..0.04),
+                rng.random_range(2f32..40.0),
+            );
+            [
+                r * pitch.cos() * yaw.cos(),
+                r * pitch.cos() * yaw.sin(),
+                r * pitch.sin(),
+                rng.random_range(0f32..1.0),
+            ]
         })
         .collect();
     let labels = (0..n).map(|_| rng.random_range(0..classes)).collect();

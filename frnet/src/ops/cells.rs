@@ -62,7 +62,9 @@ impl FrustumIndex {
         for i in 0..n {
             let (b, v, u) = (batch[i] as usize, rows[i] as usize / s, cols[i] as usize / s);
             if b >= batch_size || v >= h || u >= w {
-                candle_core::bail!("frustum index: point {i} at (b {b}, row {v}, col {u}) is outside {batch_size}x{h}x{w}");
+                candle_core::bail!(
+                    "frustum index: point {i} at (b {b}, row {v}, col {u}) is outside {batch_size}x{h}x{w}"
+                );
             }
             let p = (b * h + v) * w + u;
             point_pixel.push(p as u32);

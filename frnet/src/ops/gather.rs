@@ -17,11 +17,8 @@ pub fn scatter_mean(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
     }
     let m = index.num_cells();
     let src = src.contiguous()?;
-    let sums = Tensor::zeros((m, c), src.dtype(), src.device())?.index_add(
-        index.point_cell_tensor(),
-        &src,
-        0,
-    )?;
+    let sums =
+        Tensor::zeros((m, c), src.dtype(), src.device())?.index_add(index.point_cell_tensor(), &src, 0)?;
     let counts: Vec<f64> = index.cell_counts().iter().map(|&k| k as f64).collect();
     let counts = Tensor::from_vec(counts, (m, 1), src.device())?.to_dtype(src.dtype())?;
     sums.broadcast_div(&counts)

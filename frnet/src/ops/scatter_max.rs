@@ -22,7 +22,8 @@ pub fn scatter_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
     if n != index.num_points() {
         candle_core::bail!("scatter_max: {n} feature rows for {} indexed points", index.num_points());
     }
-    src.contiguous()?.apply_op1(ScatterMax { offsets: index.cell_offsets.clone(), points: index.cell_points.clone() })
+    src.contiguous()?
+        .apply_op1(ScatterMax { offsets: index.cell_offsets.clone(), points: index.cell_points.clone() })
 }
 
 struct ScatterMax {
@@ -93,7 +94,14 @@ struct ScatterMaxBwd {
     points: Arc<[u32]>,
 }
 
-fn backward<T: WithDType>(src: &[T], max: &[T], grad: &[T], c: usize, offsets: &[u32], points: &[u32]) -> Vec<T> {
+fn backward<T: WithDType>(
+    src: &[T],
+    max: &[T],
+    grad: &[T],
+    c: usize,
+    offsets: &[u32],
+    points: &[u32],
+) -> Vec<T> {
     let n = src.len() / c.max(1);
     let m = offsets.len() - 1;
     // Pass 1, parallel over cells: the point that holds each (cell, channel) maximum.

@@ -100,7 +100,8 @@ fn scatter_max_matches_brute_force_and_ties_go_first() {
     let s: Vec<Vec<f64>> = src.to_vec2().unwrap();
     for (m, row) in out.iter().enumerate() {
         for k in 0..5 {
-            let best = (0..400).filter(|&p| idx.point_cell[p] == m as u32).map(|p| s[p][k]).fold(f64::MIN, f64::max);
+            let best =
+                (0..400).filter(|&p| idx.point_cell[p] == m as u32).map(|p| s[p][k]).fold(f64::MIN, f64::max);
             assert_eq!(row[k], best);
         }
     }

@@ -62,7 +62,13 @@ pub struct LossConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        Self { point_ce: 1.0, frustum_ce: 1.0, lovasz: 1.5, boundary: 1.0, ce_reduction: CeReduction::AllElements }
+        Self {
+            point_ce: 1.0,
+            frustum_ce: 1.0,
+            lovasz: 1.5,
+            boundary: 1.0,
+            ce_reduction: CeReduction::AllElements,
+        }
     }
 }
 
@@ -105,7 +111,15 @@ pub struct LoopConfig {
 
 impl Default for LoopConfig {
     fn default() -> Self {
-        Self { steps: 1000, batch_size: 2, seed: 0, val_every: 0, checkpoint_every: 0, grad_clip: None, log_every: 10 }
+        Self {
+            steps: 1000,
+            batch_size: 2,
+            seed: 0,
+            val_every: 0,
+            checkpoint_every: 0,
+            grad_clip: None,
+            log_every: 10,
+        }
     }
 }
 
@@ -120,7 +134,6 @@ pub struct EvalConfig {
     /// Seed of the TTA views' random rotation / scale / translation.
     pub seed: u64,
 }
-
 
 /// A whole training run: `experiments train CONFIG.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,7 +161,11 @@ impl ModelSpec {
     /// The preset with the overrides applied; errors name the bad key.
     pub fn build(&self, dataset: DatasetKind) -> Result<ModelConfig, String> {
         let base = ModelConfig::preset(&self.preset, dataset).ok_or_else(|| {
-            format!("model.preset: unknown preset '{}' (expected one of {})", self.preset, ModelConfig::PRESETS.join(", "))
+            format!(
+                "model.preset: unknown preset '{}' (expected one of {})",
+                self.preset,
+                ModelConfig::PRESETS.join(", ")
+            )
         })?;
         let mut table = toml::Table::try_from(&base).map_err(|e| format!("model: {e}"))?;
         for (key, value) in &self.overrides {
@@ -157,8 +174,9 @@ impl ModelSpec {
             }
             table.insert(key.clone(), value.clone());
         }
-        let cfg: ModelConfig =
-            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| format!("model.overrides: {}", e.message()))?;
+        let cfg: ModelConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| format!("model.overrides: {}", e.message()))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -167,7 +185,8 @@ impl ModelSpec {
 impl TrainConfig {
     /// Parses and validates a TOML text; `origin` names the file in messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let cfg: TrainConfig = toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
+        let cfg: TrainConfig =
+            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
         cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
         Ok(cfg)
     }
@@ -191,7 +210,12 @@ impl TrainConfig {
                 return Err(format!("loop.grad_clip: {c} is not a positive norm"));
             }
         }
-        for (k, w) in [("point_ce", self.loss.point_ce), ("frustum_ce", self.loss.frustum_ce), ("lovasz", self.loss.lovasz), ("boundary", self.loss.boundary)] {
+        for (k, w) in [
+            ("point_ce", self.loss.point_ce),
+            ("frustum_ce", self.loss.frustum_ce),
+            ("lovasz", self.loss.lovasz),
+            ("boundary", self.loss.boundary),
+        ] {
             if !w.is_finite() || w < 0.0 {
                 return Err(format!("loss.{k}: {w} is not a finite non-negative weight"));
             }

@@ -92,7 +92,9 @@ pub fn test_interp(dataset: DatasetKind, ignore: u32) -> RangeInterp {
         DatasetKind::NuScenes => PipelineConfig::authors_test_nuscenes(),
         _ => PipelineConfig::authors_test_kitti(),
     };
-    let Op::RangeInterp(mut interp) = base.steps[0].op.clone() else { unreachable!("preset is one RangeInterp") };
+    let Op::RangeInterp(mut interp) = base.steps[0].op.clone() else {
+        unreachable!("preset is one RangeInterp")
+    };
     if dataset == DatasetKind::SemanticPoss {
         interp.grid = mixing::GridSpec::new(&dataset.sensor(), 40, 1920);
     }
@@ -103,7 +105,11 @@ pub fn test_interp(dataset: DatasetKind, ignore: u32) -> RangeInterp {
 
 /// The training pipeline for `model`: the authors' (design §5) with FrustumMix on the model's
 /// grid, or none, or a TOML file; RangeInterpolation dropped when `range_interp` is off.
-pub fn train_pipeline(aug: &AugmentConfig, dataset: DatasetKind, model: &ModelConfig) -> Result<Pipeline, String> {
+pub fn train_pipeline(
+    aug: &AugmentConfig,
+    dataset: DatasetKind,
+    model: &ModelConfig,
+) -> Result<Pipeline, String> {
     let mut cfg = match aug.train.as_str() {
         "authors-train" => {
             let mut cfg = match dataset {
@@ -123,11 +129,10 @@ pub fn train_pipeline(aug: &AugmentConfig, dataset: DatasetKind, model: &ModelCo
             }
             cfg
         }
-        "none" => PipelineConfig {
-            steps: vec![mixing::Step::new(test_interp(dataset, model.ignore_index))],
-        },
+        "none" => PipelineConfig { steps: vec![mixing::Step::new(test_interp(dataset, model.ignore_index))] },
         path => {
-            let text = std::fs::read_to_string(Path::new(path)).map_err(|e| format!("augment.train: {path}: {e}"))?;
+            let text = std::fs::read_to_string(Path::new(path))
+                .map_err(|e| format!("augment.train: {path}: {e}"))?;
             toml::from_str(&text).map_err(|e| format!("augment.train: {path}: {}", e.message().trim()))?
         }
     };

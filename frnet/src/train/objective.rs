@@ -21,7 +21,12 @@ pub struct LossParts {
 }
 
 /// The total loss and its parts. The batch must carry labels.
-pub fn frnet_loss(out: &FrnetOutput, batch: &Batch, cfg: &LossConfig, ignore: u32) -> Result<(Tensor, LossParts)> {
+pub fn frnet_loss(
+    out: &FrnetOutput,
+    batch: &Batch,
+    cfg: &LossConfig,
+    ignore: u32,
+) -> Result<(Tensor, LossParts)> {
     let dev = batch.points.device();
     let mut total = Tensor::zeros((), batch.points.dtype(), dev)?;
     let mut parts = LossParts::default();
@@ -32,7 +37,8 @@ pub fn frnet_loss(out: &FrnetOutput, batch: &Batch, cfg: &LossConfig, ignore: u3
         total = (total + (ce * cfg.point_ce)?)?;
     }
     if !out.frustum.is_empty() {
-        let target = batch.pixel_label_tensor()?.ok_or_else(|| candle_core::Error::msg("batch has no labels"))?;
+        let target =
+            batch.pixel_label_tensor()?.ok_or_else(|| candle_core::Error::msg("batch has no labels"))?;
         for (_, logits) in &out.frustum {
             let ce = cross_entropy_2d(logits, &target, ignore, cfg.ce_reduction)?;
             let lz = lovasz_softmax(logits, &target, ignore)?;

@@ -5,13 +5,13 @@ use candle_nn::{VarBuilder, VarMap};
 use mixing::Scan;
 
 use super::*;
-use crate::train::Event;
 use crate::batch::Batch;
 use crate::data::DatasetKind;
 use crate::metrics::ConfusionMatrix;
 use crate::model::{init, Frnet, ModelConfig};
 use crate::optim::{AdamW, AdamWConfig, OneCycle, OneCycleConfig};
 use crate::synth::{generate_scan, SynthConfig};
+use crate::train::Event;
 
 /// Every `k`-th point, so tests stay fast on 120k-point scans.
 fn subsample(scan: &Scan, k: usize) -> Scan {
@@ -39,7 +39,8 @@ fn fit(cfg: &ModelConfig, scan: &Scan, steps: u64, lr: f64) -> (Vec<f64>, crate:
     let names: Vec<String> = (0..cfg.num_classes - 1).map(|c| format!("c{c}")).collect();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     let score = |logits: Tensor| {
-        let pred: Vec<u32> = logits.narrow(1, 0, cfg.num_classes - 1).unwrap().argmax(1).unwrap().to_vec1().unwrap();
+        let pred: Vec<u32> =
+            logits.narrow(1, 0, cfg.num_classes - 1).unwrap().argmax(1).unwrap().to_vec1().unwrap();
         let mut cm = ConfusionMatrix::new(cfg.num_classes - 1);
         cm.update(batch.labels.as_ref().unwrap(), &pred).unwrap();
         cm.report(&names)
@@ -58,7 +59,8 @@ fn tiny_model_overfits_one_synthetic_scan() {
     let labels = map.to_train_slice(synth.semantic.as_ref().unwrap());
     let mut count = [0usize; 20];
     labels.iter().for_each(|&l| count[l as usize] += 1);
-    let keep: Vec<usize> = (0..synth.len()).filter(|&i| i % 16 == 0 || count[labels[i] as usize] < 2000).collect();
+    let keep: Vec<usize> =
+        (0..synth.len()).filter(|&i| i % 16 == 0 || count[labels[i] as usize] < 2000).collect();
     let mut scan = synth.select(&keep);
     scan.semantic = Some(keep.iter().map(|&i| labels[i]).collect());
     // frnet-tiny's 2D side with frnet-cpu's point widths: rare classes of 4–33 points have to
@@ -69,7 +71,10 @@ fn tiny_model_overfits_one_synthetic_scan() {
     };
     let steps = 300;
     let (losses, report) = fit(&cfg, &scan, steps, 0.02);
-    eprintln!("losses {:?}", losses.iter().step_by(10).map(|l| (l * 100.0).round() / 100.0).collect::<Vec<_>>());
+    eprintln!(
+        "losses {:?}",
+        losses.iter().step_by(10).map(|l| (l * 100.0).round() / 100.0).collect::<Vec<_>>()
+    );
     eprintln!(
         "{} points, loss {:.3} → {:.3}, train mIoU (present classes) {:.3}, SK-API {:.3}, acc {:.3}",
         scan.len(),
@@ -79,20 +84,32 @@ fn tiny_model_overfits_one_synthetic_scan() {
         report.miou_sk_api,
         report.overall_acc
     );
-    assert!(report.miou_present >= 0.9, "training-set mIoU {:.3} < 0.9\n{}", report.miou_present, report.to_table());
+    assert!(
+        report.miou_present >= 0.9,
+        "training-set mIoU {:.3} < 0.9\n{}",
+        report.miou_present,
+        report.to_table()
+    );
 }
 
 /// The real SemanticKITTI sample frame 00/000000, or `None` (with a notice) without the data.
 fn real_scan() -> Option<Scan> {
-    let root = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/semantickitti-sample"));
+    let root = std::path::PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/semantickitti-sample"
+    ));
     let seq = root.join("sequences/00");
     if !seq.is_dir() {
         eprintln!("skipping: ../shared/data/semantickitti-sample not found");
         return None;
     }
     let kind = DatasetKind::SemanticKitti;
-    let mut scan =
-        crate::data::load_scan(kind, &seq.join("velodyne/000000.bin"), Some(&seq.join("labels/000000.label"))).unwrap();
+    let mut scan = crate::data::load_scan(
+        kind,
+        &seq.join("velodyne/000000.bin"),
+        Some(&seq.join("labels/000000.label")),
+    )
+    .unwrap();
     scan.semantic = Some(kind.label_map().to_train_slice(scan.semantic.as_ref().unwrap()));
     Some(scan)
 }
@@ -106,7 +123,10 @@ fn loss_decreases_on_a_real_scan() {
     let (losses, _) = fit(&cfg, &scan, 40, 0.01);
     let first: f64 = losses[..5].iter().sum::<f64>() / 5.0;
     let last: f64 = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;
-    eprintln!("real scan, {} points: mean loss of the first 5 steps {first:.3}, of the last 5 {last:.3}", scan.len());
+    eprintln!(
+        "real scan, {} points: mean loss of the first 5 steps {first:.3}, of the last 5 {last:.3}",
+        scan.len()
+    );
     assert!(last < 0.8 * first, "loss did not fall: {first:.3} → {last:.3}");
 }
 
@@ -141,7 +161,8 @@ log_every = 1
     let cfg = TrainConfig::from_toml(&text, "test.toml").unwrap();
     let mut events = Vec::new();
     let mut trainer = Trainer::new(cfg.clone()).unwrap();
-    let mut obs = |e: &Event| events.push(serde_json::to_value(e).unwrap()["type"].as_str().unwrap().to_string());
+    let mut obs =
+        |e: &Event| events.push(serde_json::to_value(e).unwrap()["type"].as_str().unwrap().to_string());
     trainer.run(&mut obs).unwrap();
     assert_eq!(events.iter().filter(|t| *t == "step").count(), 4);
     assert_eq!(events.iter().filter(|t| *t == "eval").count(), 2);
@@ -156,7 +177,13 @@ log_every = 1
     resumed.resume(&last).unwrap();
     assert_eq!(resumed.step, 4);
     let mut steps = Vec::new();
-    resumed.run(&mut |e: &Event| if let Event::Step { step, .. } = e { steps.push(*step) }).unwrap();
+    resumed
+        .run(&mut |e: &Event| {
+            if let Event::Step { step, .. } = e {
+                steps.push(*step)
+            }
+        })
+        .unwrap();
     assert_eq!(steps, vec![5, 6]);
     // NaN inputs stop the run with a message naming the step (the loss or, where BN turns the
     // NaN into a finite loss, the gradient norm is not finite).
@@ -178,6 +205,10 @@ fn config_errors_name_the_key() {
     let e = TrainConfig::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
     assert!(e.contains("model.preset") && e.starts_with("run.toml"), "{e}");
     // A Tab. 4 row by override.
-    let ok = TrainConfig::from_toml(&format!("{base}[model.overrides]\npoint_fusion = false\naux_heads = [0]\n"), "r").unwrap();
+    let ok = TrainConfig::from_toml(
+        &format!("{base}[model.overrides]\npoint_fusion = false\naux_heads = [0]\n"),
+        "r",
+    )
+    .unwrap();
     assert!(!ok.model.build(DatasetKind::SemanticKitti).unwrap().point_fusion);
 }

@@ -43,11 +43,42 @@ pub enum TrainError {
 #[derive(Debug, Clone, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Event {
-    Start { steps: u64, start_step: u64, train_scans: usize, val_scans: usize, parameters: usize, model: ModelConfig },
-    Step { step: u64, lr: f64, loss: LossParts, grad_norm: f64, points: usize, points_per_s: f64, step_s: f64 },
-    Eval { step: u64, miou_sk_api: f64, miou_present: f64, macc_sk_api: f64, overall_acc: f64, scans: usize, seconds: f64 },
-    Checkpoint { step: u64, kind: &'static str, path: PathBuf },
-    Summary { steps: u64, best_miou: Option<f64>, elapsed_s: f64 },
+    Start {
+        steps: u64,
+        start_step: u64,
+        train_scans: usize,
+        val_scans: usize,
+        parameters: usize,
+        model: ModelConfig,
+    },
+    Step {
+        step: u64,
+        lr: f64,
+        loss: LossParts,
+        grad_norm: f64,
+        points: usize,
+        points_per_s: f64,
+        step_s: f64,
+    },
+    Eval {
+        step: u64,
+        miou_sk_api: f64,
+        miou_present: f64,
+        macc_sk_api: f64,
+        overall_acc: f64,
+        scans: usize,
+        seconds: f64,
+    },
+    Checkpoint {
+        step: u64,
+        kind: &'static str,
+        path: PathBuf,
+    },
+    Summary {
+        steps: u64,
+        best_miou: Option<f64>,
+        elapsed_s: f64,
+    },
 }
 
 /// Receives every event as it happens (the CLI draws its progress bar from them).
@@ -98,7 +129,8 @@ impl Trainer {
         init::initialise(&varmap, cfg.train.seed).map_err(|e| TrainError::Config(format!("init: {e}")))?;
         let eval_model = crate::bench::inference_model(&varmap, &model_cfg, &device)
             .map_err(|e| TrainError::Config(format!("model: {e}")))?;
-        let optimizer = AdamW::new(&varmap, cfg.optimizer).map_err(|e| TrainError::Config(format!("optimizer: {e}")))?;
+        let optimizer =
+            AdamW::new(&varmap, cfg.optimizer).map_err(|e| TrainError::Config(format!("optimizer: {e}")))?;
         let schedule = OneCycle::new(cfg.schedule, cfg.train.steps);
         let train = ScanSet::open(&cfg.data, Split::Train)?;
         if train.is_empty() || !train.labelled() {
@@ -112,15 +144,34 @@ impl Trainer {
         } else {
             None
         };
-        let pipeline = train_pipeline(&cfg.augment, cfg.data.dataset, &model_cfg).map_err(TrainError::Config)?;
-        Ok(Self { cfg, model_cfg, varmap, model, eval_model, optimizer, schedule, train, val, pipeline, step: 0, best: None, device, events: None })
+        let pipeline =
+            train_pipeline(&cfg.augment, cfg.data.dataset, &model_cfg).map_err(TrainError::Config)?;
+        Ok(Self {
+            cfg,
+            model_cfg,
+            varmap,
+            model,
+            eval_model,
+            optimizer,
+            schedule,
+            train,
+            val,
+            pipeline,
+            step: 0,
+            best: None,
+            device,
+            events: None,
+        })
     }
 
     /// Continues from a checkpoint: weights, optimiser moments, step and best metric.
     pub fn resume(&mut self, dir: &Path) -> Result<(), TrainError> {
         let saved: ModelConfig = checkpoint::read_config(dir)?;
         if saved != self.model_cfg {
-            return Err(TrainError::Config(format!("{}: the checkpoint's model config differs from this run's", dir.display())));
+            return Err(TrainError::Config(format!(
+                "{}: the checkpoint's model config differs from this run's",
+                dir.display()
+            )));
         }
         checkpoint::load_weights(dir, &self.varmap)?;
         checkpoint::load_optimizer(dir, &mut self.optimizer)?;
@@ -154,7 +205,7 @@ impl Trainer {
                 let k = step * b + j;
                 let mut scan = self.train.load_scan(sample_index(seed, k, self.train.len()))?;
                 if let Some(max) = self.cfg.data.max_points.filter(|&m| m < scan.len()) {
-                    let mut rng = mixing::sample_rng(seed ^ 0x5eed_0f90_17, k);
+                    let mut rng = mixing::sample_rng(seed ^ 0x005e_ed0f_9017, k);
                     let mut keep = rand::seq::index::sample(&mut rng, scan.len(), max).into_vec();
                     keep.sort_unstable();
                     scan = scan.select(&keep);
@@ -166,7 +217,8 @@ impl Trainer {
                 Ok(out)
             })
             .collect::<Result<_, TrainError>>()?;
-        Batch::new(&scans, &self.model_cfg, &self.device).map_err(|e| TrainError::Step { step, what: e.to_string() })
+        Batch::new(&scans, &self.model_cfg, &self.device)
+            .map_err(|e| TrainError::Step { step, what: e.to_string() })
     }
 
     /// One optimiser step on `batch`; returns the loss parts and the gradient norm.
@@ -174,10 +226,18 @@ impl Trainer {
         let step = self.step;
         let fail = |e: candle_core::Error| TrainError::Step { step, what: e.to_string() };
         let out = self.model.forward_t(batch, true).map_err(fail)?;
-        let (loss, parts) = frnet_loss(&out, batch, &self.cfg.loss, self.model_cfg.ignore_index).map_err(fail)?;
+        let (loss, parts) =
+            frnet_loss(&out, batch, &self.cfg.loss, self.model_cfg.ignore_index).map_err(fail)?;
         if !parts.total.is_finite() {
             let p = &parts;
-            return Err(TrainError::NonFinite { step, value: p.total, pc: p.point_ce, fc: p.frustum_ce, lz: p.lovasz, bd: p.boundary });
+            return Err(TrainError::NonFinite {
+                step,
+                value: p.total,
+                pc: p.point_ce,
+                fc: p.frustum_ce,
+                lz: p.lovasz,
+                bd: p.boundary,
+            });
         }
         let mut grads = loss.backward().map_err(fail)?;
         let max = self.cfg.train.grad_clip.unwrap_or(f64::INFINITY);
@@ -194,9 +254,16 @@ impl Trainer {
     /// Scores the validation split with the current weights.
     pub fn validate(&self) -> Result<Option<EvalReport>, TrainError> {
         let Some(val) = &self.val else { return Ok(None) };
-        let interp = self.cfg.augment.range_interp.then(|| test_interp(self.cfg.data.dataset, self.model_cfg.ignore_index));
-        let p = Predictor { model: &self.eval_model, eval: self.cfg.eval, interp, device: self.device.clone() };
-        evaluate(&p, val, |_| {}).map(Some).map_err(|what| TrainError::Step { step: self.step, what: format!("validation: {what}") })
+        let interp = self
+            .cfg
+            .augment
+            .range_interp
+            .then(|| test_interp(self.cfg.data.dataset, self.model_cfg.ignore_index));
+        let p =
+            Predictor { model: &self.eval_model, eval: self.cfg.eval, interp, device: self.device.clone() };
+        evaluate(&p, val, |_| {})
+            .map(Some)
+            .map_err(|what| TrainError::Step { step: self.step, what: format!("validation: {what}") })
     }
 
     fn save(&mut self, obs: &mut dyn Observer, kind: &'static str) -> Result<(), TrainError> {
@@ -217,7 +284,8 @@ impl Trainer {
         let start = Instant::now();
         let out = self.cfg.output.clone();
         std::fs::create_dir_all(&out).map_err(io(&out))?;
-        let cfg_text = toml::to_string_pretty(&self.cfg).map_err(|e| TrainError::Config(format!("config: {e}")))?;
+        let cfg_text =
+            toml::to_string_pretty(&self.cfg).map_err(|e| TrainError::Config(format!("config: {e}")))?;
         crate::data::io::atomic_write(&out.join("config.toml"), cfg_text.as_bytes())?;
         let events = out.join("events.jsonl");
         let file = OpenOptions::new().create(true).append(true).open(&events).map_err(io(&events))?;
@@ -244,7 +312,15 @@ impl Trainer {
             let log = self.cfg.train.log_every.max(1);
             if s.is_multiple_of(log) || s == total || s == 1 {
                 let points = batch.num_points();
-                let ev = Event::Step { step: s, lr, loss, grad_norm, points, points_per_s: points as f64 / step_s, step_s };
+                let ev = Event::Step {
+                    step: s,
+                    lr,
+                    loss,
+                    grad_norm,
+                    points,
+                    points_per_s: points as f64 / step_s,
+                    step_s,
+                };
                 self.emit(obs, ev)?;
             }
             let val_now = self.cfg.train.val_every > 0 && s.is_multiple_of(self.cfg.train.val_every);
@@ -257,7 +333,10 @@ impl Trainer {
             }
         }
         let best = self.best;
-        self.emit(obs, Event::Summary { steps: self.step, best_miou: best, elapsed_s: start.elapsed().as_secs_f64() })?;
+        self.emit(
+            obs,
+            Event::Summary { steps: self.step, best_miou: best, elapsed_s: start.elapsed().as_secs_f64() },
+        )?;
         Ok(best)
     }
 

@@ -34,7 +34,8 @@ fn region_by_projection(plan: &FrustumMixPlan, p: &[f32; 4]) -> usize {
 fn check_membership(plan: &FrustumMixPlan, a: &Scan, b: &Scan) {
     let out = FrustumMix::default().apply(plan, a, b).unwrap();
     assert_conserved(&out, a, b);
-    let ka: Vec<usize> = (0..a.len()).filter(|&i| region_by_projection(plan, &a.xyzi[i]).is_multiple_of(2)).collect();
+    let ka: Vec<usize> =
+        (0..a.len()).filter(|&i| region_by_projection(plan, &a.xyzi[i]).is_multiple_of(2)).collect();
     let kb: Vec<usize> = (0..b.len()).filter(|&i| region_by_projection(plan, &b.xyzi[i]) % 2 == 1).collect();
     assert!(!ka.is_empty() && !kb.is_empty(), "test scans must exercise both sources");
     assert_eq!(out.len(), ka.len() + kb.len());
