@@ -30,7 +30,7 @@ fn block_of(name: &str) -> String {
 }
 
 /// Design §8's row order; blocks not listed (none today) follow alphabetically.
-const ORDER: [&str; 12] = [
+pub const BLOCK_ORDER: [&str; 12] = [
     "voxel_encoder",
     "backbone.stem",
     "backbone.point_stem",
@@ -54,7 +54,7 @@ pub fn count_parameters(varmap: &VarMap) -> ParamReport {
     }
     let total = per.values().sum();
     let mut blocks: Vec<(String, usize)> =
-        ORDER.iter().filter_map(|b| per.remove(*b).map(|n| (b.to_string(), n))).collect();
+        BLOCK_ORDER.iter().filter_map(|b| per.remove(*b).map(|n| (b.to_string(), n))).collect();
     blocks.extend(per);
     ParamReport { blocks, total }
 }

@@ -15,6 +15,7 @@
 //!
 //! A FLOP is half a MAC: [`MacReport::gflop`] = 2 · MACs / 10⁹.
 
+use crate::params::BLOCK_ORDER;
 use serde::Serialize;
 
 use super::{ModelConfig, Representation};
@@ -221,22 +222,6 @@ impl Counter {
         MacReport { two_d, points: pts, per_point, per_block, total: two_d + pts, layers: self.layers }
     }
 }
-
-/// The parameter report's block order (design §8).
-const BLOCK_ORDER: [&str; 12] = [
-    "voxel_encoder",
-    "backbone.stem",
-    "backbone.point_stem",
-    "backbone.fusion_stem",
-    "backbone.res_layers",
-    "backbone.point_fusion_layers",
-    "backbone.pixel_fusion_layers",
-    "backbone.attention_layers",
-    "backbone.fuse_layers",
-    "backbone.point_fuse_layers",
-    "decode_head",
-    "auxiliary_head",
-];
 
 #[cfg(test)]
 mod tests {
