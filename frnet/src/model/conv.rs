@@ -232,4 +232,27 @@ mod tests {
             close(ga.get(mine.weight()).unwrap(), gb.get(mine.weight()).unwrap(), "dW");
         }
     }
+
+    /// Both gradients of the im2col conv against central finite differences, at odd sizes and
+    /// stride 2 too (where candle's own conv cannot serve as the reference).
+    #[test]
+    fn gradients_match_finite_differences() {
+        let dev = Device::Cpu;
+        for (cin, cout, h, w, k, s) in [(2, 3, 5, 7, 3, 2), (3, 2, 4, 5, 3, 1), (2, 2, 5, 5, 1, 2)] {
+            let vm = VarMap::new();
+            let conv =
+                Conv::new(cin, cout, k, s, true, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
+            for var in vm.all_vars() {
+                var.set(&Tensor::randn(0f64, 1.0, var.shape(), &dev).unwrap()).unwrap();
+            }
+            let x = Tensor::randn(0f64, 1.0, (1, cin, h, w), &dev).unwrap();
+            crate::ops::tests::check_grad(&x, &|t| conv.forward(t).unwrap());
+            let weight = conv.weight().clone();
+            let w0 = weight.copy().unwrap();
+            crate::ops::tests::check_grad(&w0, &|wt| {
+                let probe = Conv { weight: wt.clone(), ..conv.clone() };
+                probe.forward(&x).unwrap()
+            });
+        }
+    }
 }

@@ -21,7 +21,7 @@ mod scatter_max;
 mod upsample;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 pub use cells::FrustumIndex;
 pub use gather::{cells_to_image, gather_points, points_to_image_max, scatter_mean};

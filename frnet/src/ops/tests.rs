@@ -30,7 +30,7 @@ fn random_tensor(shape: (usize, usize), seed: u64) -> Tensor {
 }
 
 /// Central finite differences of `sum(f(x) * weights)` against autograd, every input element.
-fn check_grad(x0: &Tensor, f: &dyn Fn(&Tensor) -> Tensor) {
+pub(crate) fn check_grad(x0: &Tensor, f: &dyn Fn(&Tensor) -> Tensor) {
     let x = Var::from_tensor(x0).unwrap();
     let y = f(x.as_tensor());
     let weights = Tensor::randn(0f64, 1.0, y.shape(), &DEV).unwrap();
