@@ -21,7 +21,7 @@ impl FrustumFusion {
         Ok(Self { convs: ConvStack::new(&c, bn, vb)? })
     }
 
-    /// `levels` at full resolution already (see [`upsample_levels`]) → `[B, out, H, W]`.
+    /// `levels` at full resolution already (bilinearly upsampled) → `[B, out, H, W]`.
     pub fn forward_t(&self, levels: &[Tensor], train: bool) -> Result<Tensor> {
         self.convs.forward_t(&Tensor::cat(levels, 1)?, train)
     }
