@@ -7,7 +7,6 @@
 //! counted as 3× the forward: backward costs about two forwards, one for the input gradients and
 //! one for the weight gradients; the loss and the optimiser are not counted.
 
-use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use candle_core::{DType, Device, Result, Tensor};
@@ -18,9 +17,8 @@ use serde::Serialize;
 use crate::batch::Batch;
 use crate::data::LabelMap;
 use crate::model::flops::forward_macs_batch;
-use crate::model::{init, Frnet, ModelConfig};
+use crate::model::{inference_model, init, Frnet, ModelConfig};
 use crate::optim::{AdamW, AdamWConfig};
-use crate::params::is_parameter;
 use crate::synth::{Profile, SynthConfig, SynthError, SynthSequence};
 use crate::train::{frnet_loss, LossConfig};
 
@@ -34,25 +32,6 @@ pub fn build_model(cfg: &ModelConfig, seed: u64, device: &Device) -> Result<(Var
     let model = Frnet::new(vb, cfg)?;
     init::initialise(&varmap, seed)?;
     Ok((varmap, model))
-}
-
-/// A second [`Frnet`] over the same storage as `varmap`'s variables for inference: parameters are
-/// detached, so no op records its inputs and every activation is freed as soon as the next layer
-/// has read it (candle has no `no_grad` mode; over the variables themselves an evaluation
-/// forward keeps the whole graph alive until its output is dropped — several GB for the paper
-/// model). Weight updates of the training model show through; BN running statistics are shared.
-pub fn inference_model(varmap: &VarMap, cfg: &ModelConfig, device: &Device) -> Result<Frnet> {
-    let tensors: HashMap<String, Tensor> = varmap
-        .data()
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(name, var)| {
-            let t = if is_parameter(name) { var.as_tensor().detach() } else { var.as_tensor().clone() };
-            (name.clone(), t)
-        })
-        .collect();
-    Frnet::new(VarBuilder::from_tensors(tensors, DType::F32, device), cfg)
 }
 
 /// The process's peak resident memory so far in MiB (`VmHWM` of `/proc/self/status`); `None`

@@ -9,14 +9,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use candle_core::Device;
-use frnet::bench::inference_model;
 use frnet::data::{read_nuscenes_list, DatasetKind, ScanRef, Split};
 use frnet::eval::{evaluate, load_model, EvalReport, LoadedModel, Predictor};
 use frnet::knn::{KnnConfig, KnnError};
 use frnet::metrics::{ConfusionMatrix, SegReport};
-use frnet::model::Frnet;
 use frnet::train::{test_interp, DataConfig, EvalConfig, ScanSet};
 use mixing::RangeInterp;
 use serde_json::{json, Value};
@@ -61,10 +59,6 @@ pub struct ModelPlan {
     pub checkpoint: PathBuf,
     pub kind: DatasetKind,
     pub loaded: LoadedModel,
-    /// `loaded.model`'s weights, detached, which is what predicts: over the variables
-    /// themselves every forward keeps its whole graph alive until the logits are dropped
-    /// (15.9 GB peak for the paper model on one scan; see `frnet::bench::inference_model`).
-    pub inference: Frnet,
     pub eval: EvalConfig,
     pub interp: Option<RangeInterp>,
 }
@@ -108,16 +102,16 @@ impl ModelArgs {
             );
         }
         let interp = (!self.no_interp).then(|| test_interp(kind, cfg.ignore_index));
-        let inference = inference_model(&loaded.varmap, cfg, &Device::Cpu)
-            .map_err(|e| anyhow!("checkpoint {}: {e}", self.checkpoint.display()))?;
-        Ok(ModelPlan { checkpoint: self.checkpoint.clone(), kind, loaded, inference, eval, interp })
+        // `loaded.model` runs on detached weights (`frnet::model::inference_model`): over the
+        // variables every forward would keep its graph alive (15.9 GB for the paper model).
+        Ok(ModelPlan { checkpoint: self.checkpoint.clone(), kind, loaded, eval, interp })
     }
 }
 
 impl ModelPlan {
     pub fn predictor(&self) -> Predictor<'_> {
         Predictor {
-            model: &self.inference,
+            model: &self.loaded.model,
             eval: self.eval,
             interp: self.interp.clone(),
             device: Device::Cpu,

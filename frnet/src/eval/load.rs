@@ -30,7 +30,7 @@ pub fn load_model(dir: &Path, device: &Device) -> Result<LoadedModel, Checkpoint
     })?;
     checkpoint::load_weights(dir, &varmap)?;
     // Predict on detached weights: over the variables every forward would keep its graph alive.
-    let model = crate::bench::inference_model(&varmap, &cfg, device).map_err(|e| CheckpointError::File {
+    let model = crate::model::inference_model(&varmap, &cfg, device).map_err(|e| CheckpointError::File {
         dir: dir.to_path_buf(),
         file: checkpoint::CONFIG_FILE,
         reason: format!("the model does not build: {e}"),

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use candle_core::{Device, Tensor, D};
-use mixing::{Flip, FlipPlan, RangeImage, RangeInterp, Rotate, Scale, Scan, Transform, Translate};
+use mixing::{Cell, Flip, FlipPlan, RangeImage, RangeInterp, Rotate, Scale, Scan, Transform, Translate};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -137,7 +137,9 @@ impl Predictor<'_> {
     ) -> Result<(Vec<u32>, Vec<u32>), String> {
         let cfg = &self.model.cfg;
         let grid = cfg.grid.grid().map_err(|e| e.to_string())?;
-        let cells = grid.project_scan(view);
+        // The batch already projected the view (eq. 1); its cells give the range image.
+        let cells: Vec<Cell> =
+            batch.rows.iter().zip(&batch.cols).map(|(&row, &col)| Cell { row, col }).collect();
         let image = RangeImage::build(&grid, view, &cells);
         let proj_range: Vec<f32> =
             image.range.iter().map(|&r| if r.is_finite() { r } else { -1.0 }).collect();
@@ -162,11 +164,6 @@ impl Predictor<'_> {
             .collect();
         Ok((knn, near))
     }
-}
-
-/// Predicts one scan (see [`Predictor::predict`]).
-pub fn predict_scan(p: &Predictor, scan: &Scan, seed_index: u64) -> Result<Prediction, String> {
-    p.predict(scan, seed_index)
 }
 
 /// Scores of a split.

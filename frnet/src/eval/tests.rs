@@ -106,7 +106,7 @@ fn reloaded_checkpoint_predicts_bit_identically() {
     let raw = logits(&model, &test);
     assert_eq!(logits(&loaded.model, &test), raw, "main-head logits");
     // The detached copy that `experiments eval` / `infer` predict with.
-    let detached = crate::bench::inference_model(&loaded.varmap, &cfg, &Device::Cpu).unwrap();
+    let detached = crate::model::inference_model(&loaded.varmap, &cfg, &Device::Cpu).unwrap();
     assert_eq!(logits(&detached, &test), raw, "detached inference model");
     // The saved running statistics are used: the same init without the train-mode forwards differs.
     let (_, fresh) = build(&cfg, 11);

@@ -20,8 +20,10 @@ mod point_head;
 #[cfg(test)]
 mod tests;
 
-use candle_core::{Result, Tensor};
-use candle_nn::VarBuilder;
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Result, Tensor};
+use candle_nn::{VarBuilder, VarMap};
 
 pub use backbone::{BasicBlock, Stage};
 pub use config::{ModelConfig, Representation};
@@ -35,6 +37,7 @@ pub use point_head::PointHead;
 use self::layers::{ConvStack, LinearBnRelu as PointMlp};
 use crate::batch::Batch;
 use crate::ops::{cells_to_image, gather_points};
+use crate::params::is_parameter;
 
 /// What one forward pass produces.
 #[derive(Debug, Clone)]
@@ -225,4 +228,23 @@ impl Frnet {
             None => out.frustum_level(0).cloned().ok_or_else(|| candle_core::Error::msg("no head 0")),
         }
     }
+}
+
+/// A second [`Frnet`] over the same storage as `varmap`'s variables for inference: parameters are
+/// detached, so no op records its inputs and every activation is freed as soon as the next layer
+/// has read it (candle has no `no_grad` mode; over the variables themselves an evaluation
+/// forward keeps the whole graph alive until its output is dropped — several GB for the paper
+/// model). Weight updates of the training model show through; BN running statistics are shared.
+pub fn inference_model(varmap: &VarMap, cfg: &ModelConfig, device: &Device) -> Result<Frnet> {
+    let tensors: HashMap<String, Tensor> = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(name, var)| {
+            let t = if is_parameter(name) { var.as_tensor().detach() } else { var.as_tensor().clone() };
+            (name.clone(), t)
+        })
+        .collect();
+    Frnet::new(VarBuilder::from_tensors(tensors, DType::F32, device), cfg)
 }

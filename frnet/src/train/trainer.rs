@@ -99,7 +99,7 @@ pub struct Trainer {
     pub varmap: VarMap,
     pub model: Frnet,
     /// The same weights without autograd tracking, for validation (see
-    /// [`crate::bench::inference_model`]).
+    /// [`crate::model::inference_model`]).
     eval_model: Frnet,
     pub optimizer: AdamW,
     schedule: OneCycle,
@@ -127,7 +127,7 @@ impl Trainer {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let model = Frnet::new(vb, &model_cfg).map_err(|e| TrainError::Config(format!("model: {e}")))?;
         init::initialise(&varmap, cfg.train.seed).map_err(|e| TrainError::Config(format!("init: {e}")))?;
-        let eval_model = crate::bench::inference_model(&varmap, &model_cfg, &device)
+        let eval_model = crate::model::inference_model(&varmap, &model_cfg, &device)
             .map_err(|e| TrainError::Config(format!("model: {e}")))?;
         let optimizer =
             AdamW::new(&varmap, cfg.optimizer).map_err(|e| TrainError::Config(format!("optimizer: {e}")))?;
