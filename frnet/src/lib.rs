@@ -16,6 +16,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod data;
 pub mod eval;
+pub mod kernels;
 pub mod knn;
 pub mod loss;
 pub mod metrics;
