@@ -1,0 +1,3 @@
+//! Placeholder: filled in by the CPU-speed work.
+
+fn main() {}
