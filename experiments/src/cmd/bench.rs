@@ -9,6 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use candle_core::Device;
+use frnet::bench::stack::{StackKernels, StackShape};
 use frnet::bench::{self, BenchOptions, BenchReport, GemmShape, Phase, Progress};
 use frnet::data::{load_scan, DatasetKind, LabelMap};
 use frnet::synth::Profile;
@@ -25,8 +26,15 @@ const CONVENTION: &str = "GFLOP = 2 x MACs of the convs and linears (design sec.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Model preset: frnet, fast-frnet, frnet-cpu, frnet-tiny, range-view, range-view-cpu.
-    #[arg(long)]
-    model: String,
+    #[arg(long, required_unless_present = "stack")]
+    model: Option<String>,
+    /// Time the design doc's conv stack instead of a model (stem conv3x3 64->128 + 4 BasicBlocks
+    /// at 64x512, the workload PyTorch's train step measured 1.3-1.5 s on here).
+    #[arg(long, conflicts_with_all = ["model", "input", "batch", "max_points"])]
+    stack: bool,
+    /// With --stack: also time the stack on candle's stock conv2d and BatchNorm.
+    #[arg(long, requires = "stack")]
+    stock: bool,
     /// Benchmark the preset is configured for, and the format of `--input`.
     #[arg(long, value_enum, default_value = "semantickitti")]
     dataset: Dataset,
@@ -86,13 +94,17 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     if let Some(m) = args.max_points {
         require_positive("--max-points", m)?;
     }
-    let kind = args.dataset.kind();
-    let cfg = preset(&args.model, kind)?;
     let say = |msg: &str| {
         if !quiet {
             eprintln!("bench: {msg}");
         }
     };
+    if args.stack {
+        return run_stack(&args, &say);
+    }
+    let model = args.model.clone().context("--model is required")?;
+    let kind = args.dataset.kind();
+    let cfg = preset(&model, kind)?;
     let (scan, source) = match &args.input {
         Some(path) => {
             let labels = args.labels.clone().or_else(|| sibling_labels(kind, path));
@@ -144,7 +156,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     };
     say(&format!(
         "{} on {}x{}, {} point(s) x {} scan(s), {} timed run(s) after {} warm-up",
-        args.model,
+        model,
         cfg.grid.height,
         cfg.grid.width,
         thousands(scans[0].len() as u64),
@@ -152,17 +164,9 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         args.iters,
         args.warmup
     ));
-    let mut progress = |p: Progress| {
-        let what = match p.phase {
-            Phase::Gemm => "gemm",
-            Phase::Forward => "forward",
-            Phase::TrainStep => "train step",
-        };
-        let tag = if p.warmup { " (warm-up)" } else { "" };
-        say(&format!("{what} {}/{}{tag}: {:.1} ms", p.run + 1, p.runs, p.time.as_secs_f64() * 1e3));
-    };
+    let mut progress = |p: Progress| say(&progress_line(&p));
     let report = bench::run(&cfg, &scans, &opts, &Device::Cpu, &mut progress)
-        .with_context(|| format!("benchmarking {}", args.model))?;
+        .with_context(|| format!("benchmarking {model}"))?;
     if args.json {
         println!("{}", to_json(&args, kind, &source, &report)?);
     } else {
@@ -171,10 +175,92 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+fn progress_line(p: &Progress) -> String {
+    let what = match p.phase {
+        Phase::Gemm => "gemm",
+        Phase::Forward => "forward",
+        Phase::TrainStep => "train step",
+    };
+    let tag = if p.warmup { " (warm-up)" } else { "" };
+    format!("{what} {}/{}{tag}: {:.1} ms", p.run + 1, p.runs, p.time.as_secs_f64() * 1e3)
+}
+
+/// `--stack`: the conv-stack workload on this crate's kernels (and candle's with `--stock`).
+fn run_stack(args: &Args, say: &dyn Fn(&str)) -> Result<()> {
+    let opts = BenchOptions {
+        iters: args.iters,
+        warmup: args.warmup,
+        seed: args.seed,
+        train: !args.no_train,
+        ..Default::default()
+    };
+    let shape = StackShape::default();
+    let mut variants = vec![StackKernels::Fast];
+    if args.stock {
+        variants.push(StackKernels::Stock);
+    }
+    let mut reports = Vec::new();
+    for kernels in variants {
+        say(&format!("conv stack on {kernels:?} kernels"));
+        let mut progress = |p: Progress| say(&progress_line(&p));
+        reports.push(bench::stack::run_stack(kernels, shape, &opts, &Device::Cpu, &mut progress)?);
+    }
+    let gemm = bench::time_gemm(GemmShape::default(), args.gemm_runs, &Device::Cpu)?;
+    let gemm_ms = bench::median(&gemm.iter().map(|d| d.as_secs_f64() * 1e3).collect::<Vec<_>>());
+    let gemm_gflops = gemm_ms.map(|t| GemmShape::default().gflop() / (t / 1e3));
+    if args.json {
+        println!("{}", json!({ "stack": reports, "gemm_ms": gemm_ms, "gemm_gflops": gemm_gflops }));
+        return Ok(());
+    }
+    println!(
+        "conv stack: [1, {}, {}, {}] -> stem conv3x3 -> {} BasicBlocks of {} channels, {:.1} GFLOP forward",
+        shape.input_channels,
+        shape.height,
+        shape.width,
+        shape.blocks,
+        shape.channels,
+        shape.forward_gflop()
+    );
+    println!(
+        "medians of {} run(s) after {} warm-up; PyTorch 2.15 CPU here: 0.35 s forward, 1.3-1.5 s step",
+        args.iters, args.warmup
+    );
+    for r in &reports {
+        println!(
+            "{:>5}: forward {} ms ({} GFLOP/s), train step {} ms ({} GFLOP/s): forward {} / backward {} / AdamW {} ms",
+            r.kernels,
+            opt(r.forward_ms, 1),
+            opt(r.forward_gflops, 1),
+            opt(r.train_step_ms, 1),
+            opt(r.train_gflops, 1),
+            opt(r.train_forward_ms, 1),
+            opt(r.train_backward_ms, 1),
+            opt(r.train_optimiser_ms, 1)
+        );
+        print_kernels("train step", &r.train_kernels, r.train_step_ms);
+    }
+    println!("gemm f32 [128x1152]@[1152x32768]: {} ms = {} GFLOP/s", opt(gemm_ms, 1), opt(gemm_gflops, 1));
+    Ok(())
+}
+
+/// The kernel families' share of a phase, and the rest.
+fn print_kernels(phase: &str, shares: &[bench::KernelShare], phase_ms: Option<f64>) {
+    if shares.is_empty() {
+        return;
+    }
+    println!("  {phase} by kernel:");
+    for s in shares {
+        println!("    {:<22} {:>9.1} ms {:>5.1} %  ({} calls)", s.name, s.ms, 100.0 * s.share, s.calls);
+    }
+    if let (Some(rest), Some(t)) = (bench::rest_ms(shares, phase_ms), phase_ms) {
+        println!("    {:<22} {:>9.1} ms {:>5.1} %", "other (candle ops)", rest, 100.0 * rest / t);
+    }
+}
+
 fn to_json(args: &Args, kind: DatasetKind, source: &Source, r: &BenchReport) -> Result<serde_json::Value> {
     let mut v = serde_json::to_value(r)?;
     let extra = json!({
-        "model": args.model,
+        "model": args.model.as_deref(),
         "dataset": kind.name(),
         "input": source.description,
         "input_kind": source.kind,
@@ -196,7 +282,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 fn print_text(args: &Args, kind: DatasetKind, source: &Source, r: &BenchReport) {
     println!(
         "bench {} on {} ({}x{} grid, {} parameters)",
-        args.model,
+        args.model.as_deref().unwrap_or("-"),
         kind.name(),
         r.grid[0],
         r.grid[1],
@@ -256,5 +342,10 @@ fn print_text(args: &Args, kind: DatasetKind, source: &Source, r: &BenchReport) 
         opt(r.gemm_ms, 1),
         opt(r.gemm_gflops, 1)
     );
+    print_kernels("forward", &r.forward_kernels, r.forward_ms);
+    print_kernels("train step", &r.train_kernels, r.train_step_ms);
+    if let Some(f) = r.train_frustum_share {
+        println!("frustum operators: {:.1} % of the train step", 100.0 * f);
+    }
     println!("convention: {CONVENTION}");
 }

@@ -7,10 +7,13 @@
 //!   activation that follows it, one pass over memory forward and two backward, where candle's
 //!   composite BatchNorm keeps ~6 full-size intermediates per layer alive for the backward.
 //!
+//! [`profile`] counts the wall time spent in each family, for the benchmarks.
+//!
 //! `../shared/design/cpu-performance.md` has the measurements that motivated each.
 
 mod batch_norm;
 mod conv;
+pub mod profile;
 
 pub use batch_norm::{batch_norm_eval, batch_norm_train, Act};
 pub use conv::conv2d;

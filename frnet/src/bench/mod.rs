@@ -7,6 +7,8 @@
 //! counted as 3× the forward: backward costs about two forwards, one for the input gradients and
 //! one for the weight gradients; the loss and the optimiser are not counted.
 
+pub mod stack;
+
 use std::time::{Duration, Instant};
 
 use candle_core::{DType, Device, Result, Tensor};
@@ -16,6 +18,7 @@ use serde::Serialize;
 
 use crate::batch::Batch;
 use crate::data::LabelMap;
+use crate::kernels::profile::{Kernel, KernelTimes};
 use crate::model::flops::forward_macs_batch;
 use crate::model::{inference_model, init, Frnet, ModelConfig};
 use crate::optim::{AdamW, AdamWConfig};
@@ -124,6 +127,8 @@ pub struct StepTimes {
     pub loss: Duration,
     pub backward: Duration,
     pub optimiser: Duration,
+    /// Time inside the hand-written kernels during the step.
+    pub kernels: KernelTimes,
 }
 
 impl StepTimes {
@@ -163,19 +168,23 @@ impl ModelBench {
         })
     }
 
-    /// One evaluation forward of the inference model; returns its time.
-    pub fn forward(&self, batch: &Batch) -> Result<Duration> {
+    /// One evaluation forward of the inference model; returns its time and the time inside
+    /// the hand-written kernels.
+    pub fn forward(&self, batch: &Batch) -> Result<(Duration, KernelTimes)> {
+        let k = KernelTimes::now();
         let t = Instant::now();
         let out = self.inference.forward_t(batch, false)?;
         batch.points.device().synchronize()?;
         let d = t.elapsed();
+        let k = KernelTimes::now().since(&k);
         drop(out);
-        Ok(d)
+        Ok((d, k))
     }
 
     /// One training step on `batch`, which must carry labels.
     pub fn train_step(&mut self, batch: &Batch) -> Result<StepTimes> {
         let dev = batch.points.device().clone();
+        let k = KernelTimes::now();
         let t = Instant::now();
         let out = self.model.forward_t(batch, true)?;
         dev.synchronize()?;
@@ -191,8 +200,48 @@ impl ModelBench {
         self.opt.step(&grads, self.lr)?;
         dev.synchronize()?;
         let optimiser = t.elapsed();
-        Ok(StepTimes { forward, loss: loss_time, backward, optimiser })
+        let kernels = KernelTimes::now().since(&k);
+        Ok(StepTimes { forward, loss: loss_time, backward, optimiser, kernels })
     }
+}
+
+/// One kernel family's share of a measured phase (medians over the timed runs).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct KernelShare {
+    pub kernel: Kernel,
+    pub name: &'static str,
+    pub ms: f64,
+    pub calls: u64,
+    /// `ms` over the phase's median time.
+    pub share: f64,
+}
+
+/// Per-family medians of `runs`, and what is left to candle's own ops as the last row
+/// (`kernel = None` is not representable, so the rest is reported by [`rest_ms`]).
+pub fn kernel_shares(runs: &[KernelTimes], phase_ms: Option<f64>) -> Vec<KernelShare> {
+    let Some(total) = phase_ms.filter(|&t| t > 0.0) else { return Vec::new() };
+    Kernel::ALL
+        .iter()
+        .filter_map(|&k| {
+            let ms = median(&runs.iter().map(|r| r.time(k).as_secs_f64() * 1e3).collect::<Vec<_>>())?;
+            let calls = runs.first().map_or(0, |r| r.calls(k));
+            (calls > 0).then_some(KernelShare { kernel: k, name: k.name(), ms, calls, share: ms / total })
+        })
+        .collect()
+}
+
+/// The phase time not spent in any hand-written kernel.
+pub fn rest_ms(shares: &[KernelShare], phase_ms: Option<f64>) -> Option<f64> {
+    phase_ms.map(|t| t - shares.iter().map(|s| s.ms).sum::<f64>())
+}
+
+/// The frustum operators' share of a phase (forward and backward together).
+pub fn frustum_share(shares: &[KernelShare]) -> f64 {
+    shares
+        .iter()
+        .filter(|s| matches!(s.kernel, Kernel::FrustumForward | Kernel::FrustumBackward))
+        .map(|s| s.share)
+        .sum()
 }
 
 /// What to run.
@@ -271,6 +320,11 @@ pub struct BenchReport {
     /// (Linux `VmHWM`; it only grows, so the second includes the first).
     pub forward_peak_rss_mib: Option<f64>,
     pub train_peak_rss_mib: Option<f64>,
+    /// Time inside each family of hand-written kernels ([`crate::kernels::profile`]).
+    pub forward_kernels: Vec<KernelShare>,
+    pub train_kernels: Vec<KernelShare>,
+    /// Share of the train step in the frustum operators (the issue's ≤ 10 % target).
+    pub train_frustum_share: Option<f64>,
 }
 
 /// The median of `xs`, `None` when empty or not finite.
@@ -318,12 +372,14 @@ pub fn run(
         gemm.push(ms(d));
     }
     let mut forward = Vec::new();
+    let mut forward_k = Vec::new();
     for run in 0..runs {
-        let d = bench.forward(&batch)?;
+        let (d, k) = bench.forward(&batch)?;
         let warmup = run < opts.warmup;
         progress(Progress { phase: Phase::Forward, run, runs, warmup, time: d });
         if !warmup {
             forward.push(ms(d));
+            forward_k.push(k);
         }
     }
     let forward_peak_rss_mib = peak_rss_mib();
@@ -345,6 +401,9 @@ pub fn run(
     let train_step_ms = median(&train_steps);
     let gemm_ms = median(&gemm);
     let points = batch.num_points();
+    let forward_kernels = kernel_shares(&forward_k, forward_ms);
+    let train_kernels = kernel_shares(&steps.iter().map(|s| s.kernels).collect::<Vec<_>>(), train_step_ms);
+    let train_frustum_share = train_step_ms.map(|_| frustum_share(&train_kernels));
     Ok(BenchReport {
         points,
         batch: scans.len(),
@@ -374,6 +433,9 @@ pub fn run(
         train_step_runs_ms: train_steps,
         forward_peak_rss_mib,
         train_peak_rss_mib,
+        forward_kernels,
+        train_kernels,
+        train_frustum_share,
     })
 }
 

@@ -1,0 +1,125 @@
+//! Wall time spent inside each family of hand-written kernels, so a benchmark can say which
+//! share of a training step the convs, the BatchNorms and the frustum operators take, and how
+//! much is left to candle's own ops (matmuls of the point MLPs, elementwise ops, copies).
+//!
+//! The counters are process-wide atomics: one `Instant::now` pair per kernel call, which is
+//! nothing next to a kernel that touches megabytes.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+/// A kernel family.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kernel {
+    ConvForward,
+    ConvGradInput,
+    ConvGradWeight,
+    BatchNormForward,
+    BatchNormBackward,
+    FrustumForward,
+    FrustumBackward,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 7] = [
+        Kernel::ConvForward,
+        Kernel::ConvGradInput,
+        Kernel::ConvGradWeight,
+        Kernel::BatchNormForward,
+        Kernel::BatchNormBackward,
+        Kernel::FrustumForward,
+        Kernel::FrustumBackward,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::ConvForward => "conv forward",
+            Kernel::ConvGradInput => "conv input gradient",
+            Kernel::ConvGradWeight => "conv weight gradient",
+            Kernel::BatchNormForward => "BN+act forward",
+            Kernel::BatchNormBackward => "BN+act backward",
+            Kernel::FrustumForward => "frustum ops forward",
+            Kernel::FrustumBackward => "frustum ops backward",
+        }
+    }
+}
+
+const ZERO: AtomicU64 = AtomicU64::new(0);
+static NANOS: [AtomicU64; 7] = [ZERO; 7];
+static CALLS: [AtomicU64; 7] = [ZERO; 7];
+
+/// Runs `f`, adding its wall time to `kernel`'s counter.
+#[inline]
+pub fn timed<R>(kernel: Kernel, f: impl FnOnce() -> R) -> R {
+    let t = Instant::now();
+    let r = f();
+    let ns = t.elapsed().as_nanos() as u64;
+    NANOS[kernel as usize].fetch_add(ns, Ordering::Relaxed);
+    CALLS[kernel as usize].fetch_add(1, Ordering::Relaxed);
+    r
+}
+
+/// The counters at one moment; subtract two with [`KernelTimes::since`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct KernelTimes {
+    nanos: [u64; 7],
+    calls: [u64; 7],
+}
+
+impl KernelTimes {
+    /// The counters now.
+    pub fn now() -> Self {
+        let mut t = Self::default();
+        for k in 0..7 {
+            t.nanos[k] = NANOS[k].load(Ordering::Relaxed);
+            t.calls[k] = CALLS[k].load(Ordering::Relaxed);
+        }
+        t
+    }
+
+    /// What was counted between `earlier` and `self`.
+    pub fn since(&self, earlier: &KernelTimes) -> KernelTimes {
+        let mut t = *self;
+        for k in 0..7 {
+            t.nanos[k] -= earlier.nanos[k].min(t.nanos[k]);
+            t.calls[k] -= earlier.calls[k].min(t.calls[k]);
+        }
+        t
+    }
+
+    pub fn time(&self, kernel: Kernel) -> Duration {
+        Duration::from_nanos(self.nanos[kernel as usize])
+    }
+
+    pub fn calls(&self, kernel: Kernel) -> u64 {
+        self.calls[kernel as usize]
+    }
+
+    /// Time of all families together.
+    pub fn total(&self) -> Duration {
+        Duration::from_nanos(self.nanos.iter().sum())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_calls_and_time_between_snapshots() {
+        let before = KernelTimes::now();
+        let v = timed(Kernel::FrustumBackward, || {
+            std::thread::sleep(Duration::from_millis(2));
+            7
+        });
+        let d = KernelTimes::now().since(&before);
+        assert_eq!(v, 7);
+        // Other tests may run kernels concurrently, so only lower bounds hold.
+        assert!(d.calls(Kernel::FrustumBackward) >= 1);
+        assert!(d.time(Kernel::FrustumBackward) >= Duration::from_millis(2));
+        assert!(d.total() >= d.time(Kernel::FrustumBackward));
+    }
+}
