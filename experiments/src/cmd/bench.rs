@@ -250,7 +250,8 @@ fn print_kernels(phase: &str, shares: &[bench::KernelShare], phase_ms: Option<f6
     }
     println!("  {phase} by kernel:");
     for s in shares {
-        println!("    {:<22} {:>9.1} ms {:>5.1} %  ({} calls)", s.name, s.ms, 100.0 * s.share, s.calls);
+        let rate = s.rate.map_or(String::new(), |r| format!(", {r:.1} {}", s.unit));
+        println!("    {:<22} {:>9.1} ms {:>5.1} %  ({} calls{rate})", s.name, s.ms, 100.0 * s.share, s.calls);
     }
     if let (Some(rest), Some(t)) = (bench::rest_ms(shares, phase_ms), phase_ms) {
         println!("    {:<22} {:>9.1} ms {:>5.1} %", "other (candle ops)", rest, 100.0 * rest / t);

@@ -214,6 +214,10 @@ pub struct KernelShare {
     pub calls: u64,
     /// `ms` over the phase's median time.
     pub share: f64,
+    /// GFLOP/s for the convs, GB/s (bytes read + written) for the others, in the median run.
+    pub rate: Option<f64>,
+    /// `"GFLOP/s"` or `"GB/s"`.
+    pub unit: &'static str,
 }
 
 /// Per-family medians of `runs`, and what is left to candle's own ops as the last row
@@ -225,7 +229,18 @@ pub fn kernel_shares(runs: &[KernelTimes], phase_ms: Option<f64>) -> Vec<KernelS
         .filter_map(|&k| {
             let ms = median(&runs.iter().map(|r| r.time(k).as_secs_f64() * 1e3).collect::<Vec<_>>())?;
             let calls = runs.first().map_or(0, |r| r.calls(k));
-            (calls > 0).then_some(KernelShare { kernel: k, name: k.name(), ms, calls, share: ms / total })
+            let work = median(&runs.iter().map(|r| r.work(k) as f64).collect::<Vec<_>>()).unwrap_or(0.0);
+            let rate = (ms > 0.0 && work > 0.0).then(|| work / (ms / 1e3) / 1e9);
+            let unit = if k.counts_flops() { "GFLOP/s" } else { "GB/s" };
+            (calls > 0).then_some(KernelShare {
+                kernel: k,
+                name: k.name(),
+                ms,
+                calls,
+                share: ms / total,
+                rate,
+                unit,
+            })
         })
         .collect()
 }

@@ -2,6 +2,10 @@
 //! share of a training step the convs, the BatchNorms and the frustum operators take, and how
 //! much is left to candle's own ops (matmuls of the point MLPs, elementwise ops, copies).
 //!
+//! Each call also adds its amount of work — FLOPs for the convs (2 × MACs), bytes read and
+//! written for the memory-bound BatchNorm and frustum kernels — so the rates the kernels reach
+//! inside a real training step can be reported next to their share of it.
+//!
 //! The counters are process-wide atomics: one `Instant::now` pair per kernel call, which is
 //! nothing next to a kernel that touches megabytes.
 
@@ -34,6 +38,11 @@ impl Kernel {
         Kernel::FrustumBackward,
     ];
 
+    /// Whether [`KernelTimes::work`] counts FLOPs (convs) or bytes (the rest).
+    pub fn counts_flops(self) -> bool {
+        matches!(self, Kernel::ConvForward | Kernel::ConvGradInput | Kernel::ConvGradWeight)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Kernel::ConvForward => "conv forward",
@@ -50,15 +59,18 @@ impl Kernel {
 const ZERO: AtomicU64 = AtomicU64::new(0);
 static NANOS: [AtomicU64; 7] = [ZERO; 7];
 static CALLS: [AtomicU64; 7] = [ZERO; 7];
+static WORK: [AtomicU64; 7] = [ZERO; 7];
 
-/// Runs `f`, adding its wall time to `kernel`'s counter.
+/// Runs `f`, adding its wall time and `work` (FLOPs or bytes, see [`Kernel::counts_flops`]) to
+/// `kernel`'s counters.
 #[inline]
-pub fn timed<R>(kernel: Kernel, f: impl FnOnce() -> R) -> R {
+pub fn timed<R>(kernel: Kernel, work: u64, f: impl FnOnce() -> R) -> R {
     let t = Instant::now();
     let r = f();
     let ns = t.elapsed().as_nanos() as u64;
     NANOS[kernel as usize].fetch_add(ns, Ordering::Relaxed);
     CALLS[kernel as usize].fetch_add(1, Ordering::Relaxed);
+    WORK[kernel as usize].fetch_add(work, Ordering::Relaxed);
     r
 }
 
@@ -67,6 +79,7 @@ pub fn timed<R>(kernel: Kernel, f: impl FnOnce() -> R) -> R {
 pub struct KernelTimes {
     nanos: [u64; 7],
     calls: [u64; 7],
+    work: [u64; 7],
 }
 
 impl KernelTimes {
@@ -76,6 +89,7 @@ impl KernelTimes {
         for k in 0..7 {
             t.nanos[k] = NANOS[k].load(Ordering::Relaxed);
             t.calls[k] = CALLS[k].load(Ordering::Relaxed);
+            t.work[k] = WORK[k].load(Ordering::Relaxed);
         }
         t
     }
@@ -86,6 +100,7 @@ impl KernelTimes {
         for k in 0..7 {
             t.nanos[k] -= earlier.nanos[k].min(t.nanos[k]);
             t.calls[k] -= earlier.calls[k].min(t.calls[k]);
+            t.work[k] -= earlier.work[k].min(t.work[k]);
         }
         t
     }
@@ -96,6 +111,17 @@ impl KernelTimes {
 
     pub fn calls(&self, kernel: Kernel) -> u64 {
         self.calls[kernel as usize]
+    }
+
+    /// FLOPs or bytes, see [`Kernel::counts_flops`].
+    pub fn work(&self, kernel: Kernel) -> u64 {
+        self.work[kernel as usize]
+    }
+
+    /// `work` per second in units of 10⁹ (GFLOP/s or GB/s); `None` without time.
+    pub fn rate(&self, kernel: Kernel) -> Option<f64> {
+        let s = self.time(kernel).as_secs_f64();
+        (s > 0.0 && self.work(kernel) > 0).then(|| self.work(kernel) as f64 / s / 1e9)
     }
 
     /// Time of all families together.
@@ -111,7 +137,7 @@ mod tests {
     #[test]
     fn counts_calls_and_time_between_snapshots() {
         let before = KernelTimes::now();
-        let v = timed(Kernel::FrustumBackward, || {
+        let v = timed(Kernel::FrustumBackward, 1000, || {
             std::thread::sleep(Duration::from_millis(2));
             7
         });
@@ -121,5 +147,7 @@ mod tests {
         assert!(d.calls(Kernel::FrustumBackward) >= 1);
         assert!(d.time(Kernel::FrustumBackward) >= Duration::from_millis(2));
         assert!(d.total() >= d.time(Kernel::FrustumBackward));
+        assert!(d.work(Kernel::FrustumBackward) >= 1000);
+        assert!(d.rate(Kernel::FrustumBackward).unwrap() > 0.0);
     }
 }
