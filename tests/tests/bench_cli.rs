@@ -76,3 +76,40 @@ fn bad_arguments_are_one_error_line() {
     let line = run_fails(&["bench", "--model", "frnet-tiny", "--input", "/nonexistent/x.bin"]);
     assert!(line.contains("/nonexistent/x.bin"), "{line}");
 }
+
+/// `--stack` times the conv-stack workload on both kernel sets; at a small size the two agree
+/// in FLOPs and both report every phase.
+#[test]
+fn conv_stack_fast_and_stock() {
+    let v = run_json(&[
+        "bench",
+        "--stack",
+        "--stock",
+        "--stack-size",
+        "8",
+        "16",
+        "--iters",
+        "1",
+        "--warmup",
+        "0",
+        "--gemm-runs",
+        "1",
+    ]);
+    let stack = v["stack"].as_array().unwrap();
+    assert_eq!(stack.len(), 2);
+    assert_eq!(stack[0]["kernels"], "fast");
+    assert_eq!(stack[1]["kernels"], "stock");
+    for r in stack {
+        assert_eq!(r["input"], serde_json::json!([64, 8, 16]));
+        let gflop = positive(r, "forward_gflop");
+        // stem 64->128 + 8 convs 128->128, 3x3, at 8x16 pixels.
+        let expect = 2.0 * 9.0 * 128.0 * (64.0 + 8.0 * 128.0) * 128.0 / 1e9;
+        assert!((gflop - expect).abs() < 1e-12, "{gflop} vs {expect}");
+        positive(r, "forward_ms");
+        positive(r, "train_step_ms");
+    }
+    // The fast kernels are instrumented, candle's are not.
+    assert!(!stack[0]["train_kernels"].as_array().unwrap().is_empty());
+    assert!(stack[1]["train_kernels"].as_array().unwrap().is_empty());
+    assert!(run_fails(&["bench", "--stack", "--model", "frnet-tiny"]).contains("--model"));
+}

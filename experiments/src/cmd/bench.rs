@@ -35,6 +35,9 @@ pub struct Args {
     /// With --stack: also time the stack on candle's stock conv2d and BatchNorm.
     #[arg(long, requires = "stack")]
     stock: bool,
+    /// With --stack: image height and width (default the design doc's 64x512).
+    #[arg(long, requires = "stack", num_args = 2, value_names = ["H", "W"])]
+    stack_size: Option<Vec<usize>>,
     /// Benchmark the preset is configured for, and the format of `--input`.
     #[arg(long, value_enum, default_value = "semantickitti")]
     dataset: Dataset,
@@ -194,7 +197,11 @@ fn run_stack(args: &Args, say: &dyn Fn(&str)) -> Result<()> {
         train: !args.no_train,
         ..Default::default()
     };
-    let shape = StackShape::default();
+    let mut shape = StackShape::default();
+    if let Some(hw) = &args.stack_size {
+        require_positive("--stack-size", hw[0].min(hw[1]))?;
+        (shape.height, shape.width) = (hw[0], hw[1]);
+    }
     let mut variants = vec![StackKernels::Fast];
     if args.stock {
         variants.push(StackKernels::Stock);
