@@ -16,4 +16,4 @@ mod conv;
 pub mod profile;
 
 pub use batch_norm::{batch_norm_eval, batch_norm_train, Act};
-pub use conv::conv2d;
+pub use conv::{conv2d, conv2d_grad_input, conv2d_grad_weight};

@@ -74,6 +74,30 @@ pub fn timed<R>(kernel: Kernel, work: u64, f: impl FnOnce() -> R) -> R {
     r
 }
 
+/// Adds the time until it is dropped to `kernel`'s counters: [`timed`] for code with early
+/// returns.
+pub struct TimedScope {
+    kernel: Kernel,
+    work: u64,
+    start: Instant,
+}
+
+impl TimedScope {
+    #[inline]
+    pub fn new(kernel: Kernel, work: u64) -> Self {
+        Self { kernel, work, start: Instant::now() }
+    }
+}
+
+impl Drop for TimedScope {
+    fn drop(&mut self) {
+        let k = self.kernel as usize;
+        NANOS[k].fetch_add(self.start.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        CALLS[k].fetch_add(1, Ordering::Relaxed);
+        WORK[k].fetch_add(self.work, Ordering::Relaxed);
+    }
+}
+
 /// The counters at one moment; subtract two with [`KernelTimes::since`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct KernelTimes {

@@ -2,16 +2,17 @@
 //! HardSwish (depth 34: 3, 4, 6, 3 blocks; depth 18: 2, 2, 2, 2). The frustum-point fusion that
 //! runs after each stage lives in [`super::fusion`].
 
-use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, VarBuilder};
+use candle_core::{Module, Result, Tensor};
+use candle_nn::VarBuilder;
 
 use super::conv::Conv;
 
-use super::layers::{batch_norm, hswish, Act, ConvBnAct, ConvStack};
+use super::layers::{batch_norm, Act, BatchNorm, ConvBnAct, ConvStack};
 use super::ModelConfig;
 
 /// ResNet's BasicBlock with HardSwish: conv3×3 (stride) + BN + HSwish, conv3×3 + BN, add the
-/// identity (downsampled by a 1×1 conv + BN where the shape changes), HSwish.
+/// identity (downsampled by a 1×1 conv + BN where the shape changes), HSwish; the second BN, the
+/// add and the HSwish are one fused op.
 #[derive(Debug, Clone)]
 pub struct BasicBlock {
     conv1: ConvBnAct,
@@ -37,12 +38,12 @@ impl BasicBlock {
     /// # Shapes
     /// `[B, cin, H, W]` → `[B, cout, H/stride, W/stride]`
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.conv2.forward_t(&self.conv1.forward_t(x, train)?, train)?;
+        let y = self.conv1.forward_t(x, train)?;
         let identity = match &self.downsample {
-            Some((conv, bn)) => bn.forward_t(&conv.forward(x)?, train)?,
+            Some((conv, bn)) => bn.forward_act(&conv.forward(x)?, None, Act::None, train)?,
             None => x.clone(),
         };
-        hswish(&(y + identity)?)
+        self.conv2.forward_fused(&y, Some(&identity), Act::HSwish, train)
     }
 }
 

@@ -3,9 +3,9 @@
 //! point features into their frustum cells and a compression of the cell features.
 
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 
-use super::layers::{batch_norm, LinearBnRelu};
+use super::layers::{batch_norm, BatchNorm, LinearBnRelu};
 use super::ModelConfig;
 use crate::ops::{scatter_max, scatter_mean, FrustumIndex};
 

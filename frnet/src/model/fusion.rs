@@ -81,14 +81,14 @@ impl ResidualAttention {
     pub fn new(channels: usize, bn: f64, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             conv1: ConvBnAct::new(channels, channels, 3, 1, Act::HSwish, bn, vb.pp(0))?,
-            conv2: ConvBnAct::new(channels, channels, 3, 1, Act::None, bn, vb.pp(1))?,
+            conv2: ConvBnAct::new(channels, channels, 3, 1, Act::Sigmoid, bn, vb.pp(1))?,
         })
     }
 
     /// # Shapes
     /// `fused [B, C, h, w]`, `stage [B, C, h, w]` → `[B, C, h, w]`
     pub fn forward_t(&self, fused: &Tensor, stage: &Tensor, train: bool) -> Result<Tensor> {
-        let a = candle_nn::ops::sigmoid(&self.conv2.forward_t(&self.conv1.forward_t(fused, train)?, train)?)?;
+        let a = self.conv2.forward_t(&self.conv1.forward_t(fused, train)?, train)?;
         (fused * a)? + stage
     }
 }

@@ -31,7 +31,7 @@ pub use frustum_encoder::{EncoderOutput, FrustumEncoder};
 pub use frustum_head::FrustumHead;
 pub use fusion::{FrustumToPoint, PointToFrustum, ResidualAttention, StageFusion};
 pub use fusion_head::{FrustumFusion, PointFusion};
-pub use layers::{batch_norm, hswish, ConvBnAct, LinearBnRelu};
+pub use layers::{batch_norm, hswish, Act, BatchNorm, ConvBnAct, LinearBnRelu};
 pub use point_head::PointHead;
 
 use self::layers::{ConvStack, LinearBnRelu as PointMlp};

@@ -148,3 +148,51 @@ fn bn_running_stats_move_by_momentum_001() {
     assert!((mean[0] - 0.02).abs() < 1e-6, "0.99·0 + 0.01·2");
     assert!((var[0] - (0.99 + 0.01 * 2.0)).abs() < 1e-6, "unbiased batch var 2");
 }
+
+#[test]
+fn bn_layer_tracks_candle_batch_norm_over_steps() {
+    for shape in [&[4usize, 3, 5, 6][..], &[50, 7]] {
+        let c = shape[1];
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let bn = batch_norm(c, 0.1, vb.pp("bn")).unwrap();
+        let reference = candle_nn::BatchNorm::new_with_momentum(
+            c,
+            bn.running_mean().copy().unwrap(),
+            bn.running_var().copy().unwrap(),
+            bn.weight().clone(),
+            bn.bias().clone(),
+            1e-3,
+            0.1,
+        )
+        .unwrap();
+        for step in 0..3 {
+            let x = (Tensor::randn(0f32, 2.0, shape, &Device::Cpu).unwrap() + step as f64).unwrap();
+            let train = step < 2;
+            let y = candle_core::ModuleT::forward_t(&bn, &x, train).unwrap();
+            let y_ref = candle_core::ModuleT::forward_t(&reference, &x, train).unwrap();
+            let diff = (y - y_ref).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(diff < 1e-5, "{shape:?} step {step}: {diff}");
+            for (a, b) in
+                [(bn.running_mean(), reference.running_mean()), (bn.running_var(), reference.running_var())]
+            {
+                let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                assert!(d < 1e-5, "{shape:?} step {step}: running stats off by {d}");
+            }
+        }
+        // The running statistics are the VarMap's variables, so checkpoints see the updates.
+        let stored = vm.data().lock().unwrap()["bn.running_mean"].as_tensor().clone();
+        assert_eq!(stored.to_vec1::<f32>().unwrap(), bn.running_mean().to_vec1::<f32>().unwrap());
+        assert_ne!(stored.to_vec1::<f32>().unwrap(), vec![0.0; c]);
+    }
+}
+
+#[test]
+fn bn_layer_refuses_one_value_per_channel_in_training() {
+    let vm = VarMap::new();
+    let bn = batch_norm(2, 0.01, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
+    let x = Tensor::ones((1, 2, 1, 1), DType::F32, &Device::Cpu).unwrap();
+    let err = bn.forward_act(&x, None, layers::Act::HSwish, true).unwrap_err();
+    assert!(err.to_string().contains("more than one value"), "{err}");
+    assert!(bn.forward_act(&x, None, layers::Act::HSwish, false).is_ok());
+}
