@@ -56,10 +56,9 @@ impl Kernel {
     }
 }
 
-const ZERO: AtomicU64 = AtomicU64::new(0);
-static NANOS: [AtomicU64; 7] = [ZERO; 7];
-static CALLS: [AtomicU64; 7] = [ZERO; 7];
-static WORK: [AtomicU64; 7] = [ZERO; 7];
+static NANOS: [AtomicU64; 7] = [const { AtomicU64::new(0) }; 7];
+static CALLS: [AtomicU64; 7] = [const { AtomicU64::new(0) }; 7];
+static WORK: [AtomicU64; 7] = [const { AtomicU64::new(0) }; 7];
 
 /// Runs `f`, adding its wall time and `work` (FLOPs or bytes, see [`Kernel::counts_flops`]) to
 /// `kernel`'s counters.
