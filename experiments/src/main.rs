@@ -9,11 +9,7 @@ use std::process::ExitCode;
 use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 
-/// mimalloc instead of glibc malloc: candle allocates a fresh tensor buffer per op, and glibc
-/// returns large ones to the kernel, so every first write page-faults (cpu-performance.md §2).
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
+mod alloc;
 mod cmd;
 mod progress;
 mod render;
@@ -55,6 +51,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    alloc::tune();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // Help and version go to stdout with status 0, as clap does them.
