@@ -1,17 +1,19 @@
-//! Scatter-max of point features into frustum cells (the paper's Flat pooling, §3.3), with an
-//! exact backward: each cell's gradient goes to the point that held the maximum, ties to the
-//! first point of the cell in point order (torch_scatter's rule).
+//! Max-pooling of point features into frustum cells (the paper's Flat pooling, §3.3), to cell
+//! rows or straight into the NCHW image, with an exact backward: each gradient goes to the point
+//! that held the maximum, ties to the first point of the cell in point order (torch_scatter's
+//! rule).
+//!
+//! The forward records that point per (cell, channel) in the op when the input is tracked, so
+//! the backward is one pass over the points instead of a second search for the maximum.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
-use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
-use rayon::prelude::*;
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
+use super::gather::bytes;
+use super::kernels::{self, float_op, Frustum};
 use super::FrustumIndex;
-
-/// Cells handled per rayon task; a cell is a few rows, so tasks must batch many.
-const CELLS_PER_TASK: usize = 256;
+use crate::kernels::profile::{Kernel, TimedScope};
 
 /// `src [N, C]` → `[M, C]`, the channel-wise maximum over the points of each cell.
 pub fn scatter_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
@@ -22,163 +24,139 @@ pub fn scatter_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
     if n != index.num_points() {
         candle_core::bail!("scatter_max: {n} feature rows for {} indexed points", index.num_points());
     }
-    src.contiguous()?
-        .apply_op1(ScatterMax { offsets: index.cell_offsets.clone(), points: index.cell_points.clone() })
+    let f = Frustum::new(index, "scatter_max")?;
+    src.contiguous()?.apply_op1(ScatterMax {
+        f,
+        image: false,
+        record: src.track_op(),
+        argmax: Mutex::default(),
+    })
 }
 
-struct ScatterMax {
-    offsets: Arc<[u32]>,
-    points: Arc<[u32]>,
+/// Point features `[N, C]` → the max-pooled image `[B, C, h, w]` (point→frustum→pixel), empty
+/// pixels 0: `cells_to_image(scatter_max(src))` as one op, whose `[M, C]` maxima are dropped as
+/// soon as the image is written. (Reducing the points straight into each plane block was
+/// measured slower: it reads every point row once per block of channels.)
+pub fn points_to_image_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    let (n, _) = src.dims2()?;
+    if n != index.num_points() {
+        candle_core::bail!("points_to_image_max: {n} feature rows for {} indexed points", index.num_points());
+    }
+    let f = Frustum::new(index, "points_to_image_max")?;
+    src.contiguous()?.apply_op1(ScatterMax {
+        f,
+        image: true,
+        record: src.track_op(),
+        argmax: Mutex::default(),
+    })
 }
 
-fn contiguous<'a, T>(data: &'a [T], layout: &Layout, op: &'static str) -> Result<&'a [T]> {
-    match layout.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => Err(candle_core::Error::RequiresContiguous { op }.bt()),
+/// The argmax recorded by a forward, taken by its backward.
+fn recorded<A>(slot: &Mutex<Option<Arc<A>>>, op: &str) -> Result<Arc<A>> {
+    match slot.lock() {
+        Ok(g) => match g.as_ref() {
+            Some(a) => Ok(a.clone()),
+            None => candle_core::bail!("{op}: backward without a recorded forward"),
+        },
+        Err(_) => candle_core::bail!("{op}: argmax lock poisoned"),
     }
 }
 
-fn forward<T: WithDType>(src: &[T], c: usize, offsets: &[u32], points: &[u32]) -> Vec<T> {
-    let m = offsets.len() - 1;
-    let mut out = vec![T::zero(); m * c];
-    out.par_chunks_mut((c * CELLS_PER_TASK).max(1)).enumerate().for_each(|(task, chunk)| {
-        for (j, row) in chunk.chunks_mut(c).enumerate() {
-            let cell = task * CELLS_PER_TASK + j;
-            let pts = &points[offsets[cell] as usize..offsets[cell + 1] as usize];
-            let first = pts[0] as usize * c;
-            row.copy_from_slice(&src[first..first + c]);
-            for &p in &pts[1..] {
-                let r = &src[p as usize * c..p as usize * c + c];
-                for (o, &v) in row.iter_mut().zip(r) {
-                    // Strictly greater keeps the first maximum.
-                    if v > *o {
-                        *o = v;
-                    }
-                }
-            }
-        }
-    });
-    out
+fn record<A>(slot: &Mutex<Option<Arc<A>>>, value: A) {
+    if let Ok(mut g) = slot.lock() {
+        *g = Some(Arc::new(value));
+    }
+}
+
+/// `[N, C]` → `[M, C]`, or with `image` → `[B, C, h, w]`; `argmax [M, C]` holds the point of
+/// each maximum.
+struct ScatterMax {
+    f: Frustum,
+    image: bool,
+    record: bool,
+    argmax: Mutex<Option<Arc<Vec<u32>>>>,
 }
 
 impl CustomOp1 for ScatterMax {
     fn name(&self) -> &'static str {
-        "frustum-scatter-max"
+        if self.image {
+            "frustum-points-to-image-max"
+        } else {
+            "frustum-scatter-max"
+        }
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (_, c) = layout.shape().dims2()?;
-        let m = self.offsets.len() - 1;
-        let out = match storage {
-            CpuStorage::F32(v) => {
-                CpuStorage::F32(forward(contiguous(v, layout, self.name())?, c, &self.offsets, &self.points))
+        let (n, c) = layout.shape().dims2()?;
+        let f = &self.f;
+        let out_rows = if self.image { f.batch * f.height * f.width } else { f.num_cells() };
+        let _t = TimedScope::new(Kernel::FrustumForward, bytes(storage, (n + out_rows) * c));
+        if n != f.num_points() {
+            candle_core::bail!("{}: {n} rows for {} indexed points", self.name(), f.num_points());
+        }
+        let out = float_op!(self.name(), storage, layout, |v| {
+            let (cells, argmax) = kernels::cells_max(v, c, f, self.record);
+            if self.record {
+                record(&self.argmax, argmax);
             }
-            CpuStorage::F64(v) => {
-                CpuStorage::F64(forward(contiguous(v, layout, self.name())?, c, &self.offsets, &self.points))
+            if self.image {
+                kernels::cells_to_image(&cells, c, f)
+            } else {
+                cells
             }
-            s => candle_core::bail!("scatter_max: unsupported dtype {:?}", s.dtype()),
+        });
+        let shape = if self.image {
+            Shape::from((f.batch, c, f.height, f.width))
+        } else {
+            Shape::from((f.num_cells(), c))
         };
-        Ok((out, Shape::from((m, c))))
+        Ok((out, shape))
     }
 
-    fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        let op = ScatterMaxBwd { offsets: self.offsets.clone(), points: self.points.clone() };
-        let grad = arg.apply_op3_no_bwd(&res.contiguous()?, &grad_res.contiguous()?, &op)?;
-        Ok(Some(grad))
+    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let op = ScatterMaxBwd {
+            f: self.f.clone(),
+            image: self.image,
+            argmax: recorded(&self.argmax, self.name())?,
+        };
+        Ok(Some(grad.contiguous()?.apply_op1_no_bwd(&op)?))
     }
 }
 
-/// `(src [N, C], max [M, C], grad [M, C])` → `dsrc [N, C]`.
+/// `grad [M, C]` (or with `image`, `[B, C, h, w]`, read at the cells' pixels) → `dsrc [N, C]`.
 struct ScatterMaxBwd {
-    offsets: Arc<[u32]>,
-    points: Arc<[u32]>,
+    f: Frustum,
+    image: bool,
+    argmax: Arc<Vec<u32>>,
 }
 
-fn backward<T: WithDType>(
-    src: &[T],
-    max: &[T],
-    grad: &[T],
-    c: usize,
-    offsets: &[u32],
-    points: &[u32],
-) -> Vec<T> {
-    let n = src.len() / c.max(1);
-    let m = offsets.len() - 1;
-    // Pass 1, parallel over cells: the point that holds each (cell, channel) maximum.
-    let mut argmax = vec![u32::MAX; m * c];
-    argmax.par_chunks_mut((c * CELLS_PER_TASK).max(1)).enumerate().for_each(|(task, chunk)| {
-        for (j, row) in chunk.chunks_mut(c).enumerate() {
-            let cell = task * CELLS_PER_TASK + j;
-            let best = &max[cell * c..cell * c + c];
-            for &p in &points[offsets[cell] as usize..offsets[cell + 1] as usize] {
-                let r = &src[p as usize * c..p as usize * c + c];
-                for k in 0..c {
-                    if row[k] == u32::MAX && r[k] == best[k] {
-                        row[k] = p;
-                    }
-                }
-            }
-        }
-    });
-    // Pass 2, parallel over points: a point's row reads its own cell only, so writes never
-    // conflict. The cell of each point comes from the CSR.
-    let mut point_cell = vec![0u32; n];
-    for cell in 0..m {
-        for &p in &points[offsets[cell] as usize..offsets[cell + 1] as usize] {
-            point_cell[p as usize] = cell as u32;
-        }
-    }
-    let mut out = vec![T::zero(); n * c];
-    out.par_chunks_mut((c * 1024).max(1)).enumerate().for_each(|(task, chunk)| {
-        for (j, row) in chunk.chunks_mut(c).enumerate() {
-            let p = (task * 1024 + j) as u32;
-            let cell = point_cell[p as usize] as usize;
-            let (am, g) = (&argmax[cell * c..cell * c + c], &grad[cell * c..cell * c + c]);
-            for k in 0..c {
-                if am[k] == p {
-                    row[k] = g[k];
-                }
-            }
-        }
-    });
-    out
-}
-
-impl CustomOp3 for ScatterMaxBwd {
+impl CustomOp1 for ScatterMaxBwd {
     fn name(&self) -> &'static str {
         "frustum-scatter-max-bwd"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (n, c) = l1.shape().dims2()?;
-        let name = self.name();
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(a), CpuStorage::F32(b), CpuStorage::F32(g)) => CpuStorage::F32(backward(
-                contiguous(a, l1, name)?,
-                contiguous(b, l2, name)?,
-                contiguous(g, l3, name)?,
-                c,
-                &self.offsets,
-                &self.points,
-            )),
-            (CpuStorage::F64(a), CpuStorage::F64(b), CpuStorage::F64(g)) => CpuStorage::F64(backward(
-                contiguous(a, l1, name)?,
-                contiguous(b, l2, name)?,
-                contiguous(g, l3, name)?,
-                c,
-                &self.offsets,
-                &self.points,
-            )),
-            _ => candle_core::bail!("scatter_max backward: mixed or unsupported dtypes"),
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let f = &self.f;
+        let shape = layout.shape();
+        let out_elems = f.num_points() * shape.dims().get(1).copied().unwrap_or(0);
+        let _t = TimedScope::new(Kernel::FrustumBackward, bytes(storage, shape.elem_count() + out_elems));
+        let (c, fits) = if self.image {
+            let (b, c, h, w) = shape.dims4()?;
+            (c, (b, h, w) == (f.batch, f.height, f.width))
+        } else {
+            let (m, c) = shape.dims2()?;
+            (c, m == f.num_cells())
         };
-        Ok((out, Shape::from((n, c))))
+        if !fits || self.argmax.len() != f.num_cells() * c {
+            candle_core::bail!("{}: gradient {shape:?} for {} recorded cells", self.name(), f.num_cells());
+        }
+        let out = if self.image {
+            float_op!(self.name(), storage, layout, |v| {
+                kernels::cells_max_bwd(&kernels::image_to_cells(v, c, f), c, f, &self.argmax)
+            })
+        } else {
+            float_op!(self.name(), storage, layout, |v| kernels::cells_max_bwd(v, c, f, &self.argmax))
+        };
+        Ok((out, Shape::from((f.num_points(), c))))
     }
 }

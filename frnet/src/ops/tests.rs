@@ -1,6 +1,6 @@
 //! The frustum operators against plain references and central finite differences (f64).
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -8,8 +8,64 @@ use super::*;
 
 const DEV: Device = Device::Cpu;
 
+/// The composite `scatter_mean` the custom op replaced: `index_add` sums over counts.
+pub(crate) fn reference_scatter_mean(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    let (_, c) = src.dims2()?;
+    let m = index.num_cells();
+    let src = src.contiguous()?;
+    let sums =
+        Tensor::zeros((m, c), src.dtype(), src.device())?.index_add(index.point_cell_tensor(), &src, 0)?;
+    let counts: Vec<f64> = index.cell_counts().iter().map(|&k| k as f64).collect();
+    let counts = Tensor::from_vec(counts, (m, 1), src.device())?.to_dtype(src.dtype())?;
+    sums.broadcast_div(&counts)
+}
+
+/// The composite `cells_to_image`: pixel-major rows by `index_select`, then a permuted copy.
+pub(crate) fn reference_cells_to_image(cells: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    let (_, c) = cells.dims2()?;
+    let pixels = cells.index_select(index.pixel_cell_tensor(), 0)?; // [B·h·w, C]
+    pixels.reshape((index.batch_size, index.height, index.width, c))?.permute((0, 3, 1, 2))?.contiguous()
+}
+
+/// The composite `gather_points`: a pixel-major copy of the image, then a row `index_select`.
+pub(crate) fn reference_gather_points(image: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    let (b, c, h, w) = image.dims4()?;
+    let rows = image.permute((0, 2, 3, 1))?.contiguous()?.reshape((b * h * w, c))?;
+    rows.index_select(index.point_pixel_tensor(), 0)
+}
+
+/// `scatter_max` from built-ins: the first maximum of every (cell, channel) found on the host,
+/// then an `index_select` of those elements, whose backward routes each gradient to them.
+pub(crate) fn reference_scatter_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    let (_, c) = src.dims2()?;
+    let v: Vec<f64> = src.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+    let mut ids = Vec::with_capacity(index.num_cells() * c);
+    for m in 0..index.num_cells() {
+        let pts: Vec<usize> =
+            (0..index.num_points()).filter(|&p| index.point_cell[p] as usize == m).collect();
+        for k in 0..c {
+            let best =
+                pts.iter().copied().fold(pts[0], |b, p| if v[p * c + k] > v[b * c + k] { p } else { b });
+            ids.push((best * c + k) as u32);
+        }
+    }
+    let ids = Tensor::from_vec(ids, index.num_cells() * c, src.device())?;
+    src.flatten_all()?.index_select(&ids, 0)?.reshape((index.num_cells(), c))
+}
+
+/// The composite `points_to_image_max`: cell rows, then the image.
+pub(crate) fn reference_points_to_image_max(src: &Tensor, index: &FrustumIndex) -> Result<Tensor> {
+    reference_cells_to_image(&reference_scatter_max(src, index)?, index)
+}
+
 /// A random batch of `n` points on a `b × h × w` grid, with some cells crowded.
-fn random_points(n: usize, b: usize, h: usize, w: usize, seed: u64) -> (Vec<u32>, Vec<u32>, Vec<u32>) {
+pub(crate) fn random_points(
+    n: usize,
+    b: usize,
+    h: usize,
+    w: usize,
+    seed: u64,
+) -> (Vec<u32>, Vec<u32>, Vec<u32>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut bs = Vec::new();
     let mut rs = Vec::new();
@@ -23,7 +79,7 @@ fn random_points(n: usize, b: usize, h: usize, w: usize, seed: u64) -> (Vec<u32>
     (bs, rs, cs)
 }
 
-fn random_tensor(shape: (usize, usize), seed: u64) -> Tensor {
+pub(crate) fn random_tensor(shape: (usize, usize), seed: u64) -> Tensor {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let data: Vec<f64> = (0..shape.0 * shape.1).map(|_| rng.random_range(-1.0..1.0)).collect();
     Tensor::from_vec(data, shape, &DEV).unwrap()
