@@ -9,7 +9,10 @@ use std::process::ExitCode;
 use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 
-mod alloc;
+/// mimalloc with freed buffers kept mapped (see `frnet::alloc`).
+#[global_allocator]
+static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
+
 mod cmd;
 mod progress;
 mod render;
@@ -51,7 +54,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    alloc::tune();
+    frnet::alloc::tune();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // Help and version go to stdout with status 0, as clap does them.

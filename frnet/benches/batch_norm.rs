@@ -18,6 +18,9 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use frnet::kernels::{batch_norm_train, Act};
 use frnet::model::hswish;
 
+#[global_allocator]
+static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
+
 struct Case {
     name: &'static str,
     shape: Vec<usize>,
@@ -72,6 +75,7 @@ impl Inputs {
 }
 
 fn bench(c: &mut Criterion) {
+    frnet::alloc::tune();
     let dev = Device::Cpu;
     let cases = [
         Case { name: "image_hswish", shape: vec![1, 128, 64, 512], act: Act::HSwish, residual: false },

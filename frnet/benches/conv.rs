@@ -13,6 +13,9 @@ use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throug
 
 use frnet::kernels as conv;
 
+#[global_allocator]
+static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
+
 const H: usize = 64;
 const W: usize = 512;
 
@@ -51,6 +54,7 @@ fn layer(
 }
 
 fn convs(c: &mut Criterion) {
+    frnet::alloc::tune();
     layer(c, (128, 128, 3, 1), false, true);
     layer(c, (128, 128, 3, 2), false, false);
     layer(c, (128, 128, 1, 2), false, false);
@@ -60,6 +64,7 @@ fn convs(c: &mut Criterion) {
 /// The machine's matrix rate through candle (gemm with its AVX-512 kernels): the same FLOPs
 /// as the 3×3 128→128 conv at 64×512.
 fn matmul(c: &mut Criterion) {
+    frnet::alloc::tune();
     let (m, k, n) = (128, 1152, 32768);
     let a = randn(&[m, k]);
     let b = randn(&[k, n]);

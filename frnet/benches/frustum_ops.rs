@@ -1,9 +1,9 @@
 //! Speed of the frustum operators (points ↔ cells ↔ pixels), the custom ops beside the composite
 //! versions they replaced (`composite_*`, copied here as they were).
 //!
-//! `cargo bench -p frnet --bench frustum_ops`. Input: the SemanticKITTI scan
-//! `/work/shared/data/semantickitti-sample/sequences/00/velodyne/000000.bin` (124,668 points),
-//! or the synthetic kitti64 scan (seed 0) with a notice when that file is absent; cells from
+//! `cargo bench -p frnet --bench frustum_ops`. Input: the shared SemanticKITTI scan 00/000000
+//! (124,668 points, `frnet::bench::reference_scan`), or the synthetic kitti64 scan (seed 0)
+//! with a notice when that file is absent; cells from
 //! `Batch::new` with the `frnet` preset (64×512 grid). C = 128 channels, f32, B = 1.
 //!
 //! Rows are `<op>/s<stride>/<fwd|fwd_bwd>/<custom|composite>`: every op at stride 1, and
@@ -12,13 +12,9 @@
 //! of the op's input plus its output (the forward's traffic lower bound; the same figure for
 //! `fwd_bwd`), so GiB/s compares directly with memory bandwidth.
 //!
-//! The bench runs on glibc malloc, which maps and faults in every large buffer afresh; the
-//! `experiments` binary uses mimalloc. For figures closer to it, run with
-//! `GLIBC_TUNABLES=glibc.malloc.mmap_threshold=4294967295:glibc.malloc.trim_threshold=68719476736`
-//! (design note `cpu-performance.md` §2).
+//! The bench runs on the allocator of the `experiments` binary (`frnet::alloc`).
 
 use std::hint::black_box;
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -26,16 +22,17 @@ use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp3, Device, Layout, Result, Shape, Tensor, Var, WithDType};
 use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throughput};
 use frnet::batch::Batch;
-use frnet::data::{load_scan, DatasetKind};
+use frnet::data::DatasetKind;
 use frnet::model::ModelConfig;
 use frnet::ops::{
     cells_to_image, gather_points, points_to_image_max, scatter_max, scatter_mean, FrustumIndex,
 };
-use frnet::synth::Profile;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-const SCAN: &str = "/work/shared/data/semantickitti-sample/sequences/00/velodyne/000000.bin";
+#[global_allocator]
+static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
+
 const CHANNELS: usize = 128;
 
 type Op = fn(&Tensor, &FrustumIndex) -> Result<Tensor>;
@@ -206,15 +203,8 @@ impl CustomOp3 for OldScatterMaxBwd {
 
 /// The benchmark scan's batch: the shared KITTI scan, else the synthetic one.
 fn batch(dev: &Device) -> Batch {
-    let kind = DatasetKind::SemanticKitti;
-    let cfg = ModelConfig::preset("frnet", kind).expect("frnet preset");
-    let scan = match load_scan(kind, Path::new(SCAN), None) {
-        Ok(scan) => scan,
-        Err(e) => {
-            eprintln!("frustum_ops: {SCAN} not readable ({e}); using the synthetic kitti64 scan (seed 0)");
-            frnet::bench::synthetic_scan(Profile::Kitti64, 0).expect("synthetic scan")
-        }
-    };
+    let cfg = ModelConfig::preset("frnet", DatasetKind::SemanticKitti).expect("frnet preset");
+    let (scan, _) = frnet::bench::reference_scan();
     let batch = Batch::new(std::slice::from_ref(&scan), &cfg, dev).expect("batch");
     let (c1, c8) = (batch.cells(1), batch.cells(8));
     eprintln!(
@@ -238,6 +228,7 @@ fn random_var(shape: &[usize], dev: &Device) -> Var {
 }
 
 fn frustum_ops(c: &mut Criterion) {
+    frnet::alloc::tune();
     let dev = Device::Cpu;
     let batch = batch(&dev);
     let mut group = c.benchmark_group("frustum_ops");

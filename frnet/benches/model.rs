@@ -1,39 +1,46 @@
-//! Speed of the model on this machine (issue 4 baseline); the frustum operators have their own
-//! bench, `frustum_ops`.
+//! Speed of the whole model on this machine: evaluation forward and training step (forward in
+//! training mode with every auxiliary head, the design §4 loss, backward, AdamW) of the paper's
+//! `frnet` preset (64×512) and the CPU preset `frnet-cpu` (32×256) on the shared real scan
+//! SemanticKITTI 00/000000 (124,668 points; the synthetic kitti64 scan where the shared data is
+//! absent). Throughput in points; the frustum operators, convs and BatchNorm have their own
+//! benches (`frustum_ops`, `conv`, `batch_norm`).
 //!
-//! `cargo bench -p frnet --bench model`. Rows: `model/<preset>/forward_eval` and
-//! `model/<preset>/train_step` for `frnet-tiny` and `frnet-cpu` on the synthetic kitti64 scan
-//! (seed 0, ~122k points), throughput in points.
-//!
-//! `experiments bench` reports the same model figures as medians with GFLOP/s; this file is for
-//! before/after comparisons of a kernel change.
+//! `cargo bench -p frnet --bench model` (a few minutes: the paper train step takes ~12 s).
+//! `experiments bench` reports the same figures as medians with GFLOP/s and a per-kernel
+//! breakdown.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use candle_core::Device;
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throughput};
 use frnet::batch::Batch;
-use frnet::bench::{synthetic_scan, with_train_labels, ModelBench};
-use frnet::data::LabelMap;
+use frnet::bench::{reference_scan, with_train_labels, ModelBench};
+use frnet::data::{DatasetKind, LabelMap};
 use frnet::model::ModelConfig;
-use frnet::synth::Profile;
+
+#[global_allocator]
+static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
 
 fn model(c: &mut Criterion) {
+    frnet::alloc::tune();
     let dev = Device::Cpu;
-    let raw = synthetic_scan(Profile::Kitti64, 0).expect("synthetic scan");
+    let (raw, what) = reference_scan();
+    eprintln!("model bench on {what}, {} points", raw.len());
     let mut group = c.benchmark_group("model");
-    group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(10));
-    for name in ["frnet-tiny", "frnet-cpu"] {
-        let cfg = ModelConfig::preset(name, frnet::data::DatasetKind::SemanticKitti).unwrap();
+    group.sample_size(10).sampling_mode(SamplingMode::Flat).warm_up_time(Duration::from_secs(1));
+    for name in ["frnet-cpu", "frnet"] {
+        let cfg = ModelConfig::preset(name, DatasetKind::SemanticKitti).unwrap();
         let scan =
             with_train_labels(raw.clone(), LabelMap::semantic_kitti(), cfg.num_classes, cfg.ignore_index);
         let batch = Batch::new(std::slice::from_ref(&scan), &cfg, &dev).unwrap();
         let mut bench = ModelBench::new(&cfg, 0, &dev).unwrap();
         group.throughput(Throughput::Elements(batch.num_points() as u64));
+        group.measurement_time(Duration::from_secs(if name == "frnet" { 60 } else { 10 }));
         group.bench_function(format!("{name}/forward_eval"), |b| {
             b.iter(|| black_box(bench.forward(&batch).unwrap()))
         });
+        group.measurement_time(Duration::from_secs(if name == "frnet" { 150 } else { 20 }));
         group.bench_function(format!("{name}/train_step"), |b| {
             b.iter(|| black_box(bench.train_step(&batch).unwrap()))
         });

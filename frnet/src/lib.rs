@@ -11,6 +11,7 @@
 //! The shared point-cloud types and the frustum projection live in the framework-free
 //! [`mixing`] crate and are re-exported here.
 
+pub mod alloc;
 pub mod batch;
 pub mod bench;
 pub mod checkpoint;

@@ -46,6 +46,34 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// The shared real scan the benchmarks time (SemanticKITTI 00/000000, 124,668 points) and its
+/// labels, relative to this crate's manifest (`../shared/data`, never copied into the repository).
+pub const REFERENCE_SCAN: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../shared/data/semantickitti-sample/sequences/00/velodyne/000000.bin"
+);
+pub const REFERENCE_LABELS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../shared/data/semantickitti-sample/sequences/00/labels/000000.label"
+);
+
+/// [`REFERENCE_SCAN`] with its raw labels, or — with a printed notice — the synthetic kitti64
+/// scan of seed 0 where the shared data is absent; the second value says which.
+pub fn reference_scan() -> (Scan, &'static str) {
+    let kind = crate::data::DatasetKind::SemanticKitti;
+    let path = std::path::Path::new(REFERENCE_SCAN);
+    match crate::data::load_scan(kind, path, Some(std::path::Path::new(REFERENCE_LABELS))) {
+        Ok(scan) => (scan, "SemanticKITTI 00/000000 (shared data)"),
+        Err(e) => {
+            eprintln!("{REFERENCE_SCAN} not readable ({e}); using the synthetic kitti64 scan (seed 0)");
+            (
+                synthetic_scan(Profile::Kitti64, 0).expect("the synthetic scan simulates"),
+                "synthetic kitti64 scan 0",
+            )
+        }
+    }
+}
+
 /// Scan 0 of synthetic sequence 0 of `profile` with `seed`, in memory; its labels are
 /// SemanticKITTI raw ids (every profile's, see [`crate::synth`]).
 pub fn synthetic_scan(profile: Profile, seed: u64) -> std::result::Result<Scan, SynthError> {

@@ -1,4 +1,13 @@
-//! The process allocator: mimalloc, tuned for candle's allocation pattern.
+//! The allocator this crate's binaries and benchmarks use: mimalloc, tuned for candle's
+//! allocation pattern. The library sets no global allocator; a binary does:
+//!
+//! ```ignore
+//! #[global_allocator]
+//! static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
+//! fn main() {
+//!     frnet::alloc::tune();
+//! }
+//! ```
 //!
 //! candle allocates a fresh buffer for every op's result (tens of MB for a 64×512 feature map,
 //! more for the point features) and frees it moments later. glibc returns such blocks to the
@@ -14,10 +23,10 @@
 const ARENA_EAGER_COMMIT: libmimalloc_sys::mi_option_t = 4;
 const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+pub use mimalloc::MiMalloc;
 
-/// Sets the options; call first thing in `main`. An environment variable of the same option
+/// Sets the options; call first thing in `main` of a program whose global allocator is
+/// [`MiMalloc`] (with another allocator it only configures an unused mimalloc). An environment variable of the same option
 /// (`MIMALLOC_PURGE_DELAY`, `MIMALLOC_ARENA_EAGER_COMMIT`) still wins, for experiments.
 pub fn tune() {
     for (option, var, value) in
