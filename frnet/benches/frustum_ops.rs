@@ -204,7 +204,9 @@ impl CustomOp3 for OldScatterMaxBwd {
 /// The benchmark scan's batch: the shared KITTI scan, else the synthetic one.
 fn batch(dev: &Device) -> Batch {
     let cfg = ModelConfig::preset("frnet", DatasetKind::SemanticKitti).expect("frnet preset");
-    let (scan, _) = frnet::bench::reference_scan();
+    let (raw, _) = frnet::bench::reference_scan();
+    let map = frnet::data::LabelMap::semantic_kitti();
+    let scan = frnet::bench::with_train_labels(raw, map, cfg.num_classes, cfg.ignore_index);
     let batch = Batch::new(std::slice::from_ref(&scan), &cfg, dev).expect("batch");
     let (c1, c8) = (batch.cells(1), batch.cells(8));
     eprintln!(
