@@ -7,6 +7,12 @@
 //! - [`summary`]: the per-scan figures `experiments inspect` prints.
 //! - [`synth`]: the embedded synthetic LiDAR benchmark, a ray-cast spinning-LiDAR simulator that
 //!   writes SemanticKITTI-layout sequences, so every experiment runs with nothing downloaded.
+//! - [`model`], [`loss`], [`optim`], [`train`], [`eval`]: the network, its losses, AdamW and
+//!   OneCycle, the trainer and the test pipeline, on candle.
+//! - [`ops`] and [`kernels`]: the frustum operators and the shifted-GEMM conv and fused
+//!   BatchNorm, candle custom ops with their own backward passes, so a paper-size train step runs
+//!   at PyTorch's CPU speed; [`kernels::profile`] counts the time each takes; [`alloc`] is the
+//!   allocator setting the binaries use.
 //!
 //! The shared point-cloud types and the frustum projection live in the framework-free
 //! [`mixing`] crate and are re-exported here.
