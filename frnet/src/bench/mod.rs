@@ -248,17 +248,17 @@ pub struct KernelShare {
     pub unit: &'static str,
 }
 
-/// Per-family medians of `runs`, and what is left to candle's own ops as the last row
-/// (`kernel = None` is not representable, so the rest is reported by [`rest_ms`]).
+/// Per-family medians of `runs` (families that ran at all); [`rest_ms`] gives what is left to
+/// candle's own ops.
 pub fn kernel_shares(runs: &[KernelTimes], phase_ms: Option<f64>) -> Vec<KernelShare> {
     let Some(total) = phase_ms.filter(|&t| t > 0.0) else { return Vec::new() };
     Kernel::ALL
         .iter()
         .filter_map(|&k| {
-            let ms = median(&runs.iter().map(|r| r.time(k).as_secs_f64() * 1e3).collect::<Vec<_>>())?;
+            let ms = median(&runs.iter().map(|r| ms(r.time(k))).collect::<Vec<_>>())?;
             let calls = runs.first().map_or(0, |r| r.calls(k));
             let work = median(&runs.iter().map(|r| r.work(k) as f64).collect::<Vec<_>>()).unwrap_or(0.0);
-            let rate = (ms > 0.0 && work > 0.0).then(|| work / (ms / 1e3) / 1e9);
+            let rate = rate(work / 1e9, Some(ms)).filter(|&r| r > 0.0);
             let unit = if k.counts_flops() { "GFLOP/s" } else { "GB/s" };
             (calls > 0).then_some(KernelShare {
                 kernel: k,
@@ -381,12 +381,12 @@ pub fn median(xs: &[f64]) -> Option<f64> {
     Some(if v.len() % 2 == 1 { v[k] } else { 0.5 * (v[k - 1] + v[k]) })
 }
 
-fn ms(d: Duration) -> f64 {
+pub(crate) fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
 /// `amount` per second over `ms` milliseconds.
-fn rate(amount: f64, ms: Option<f64>) -> Option<f64> {
+pub(crate) fn rate(amount: f64, ms: Option<f64>) -> Option<f64> {
     ms.filter(|&t| t > 0.0).map(|t| amount / (t / 1e3)).filter(|r| r.is_finite())
 }
 

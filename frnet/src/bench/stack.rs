@@ -16,7 +16,9 @@ use rand_distr::{Distribution, Normal};
 
 use serde::Serialize;
 
-use super::{kernel_shares, median, rest_ms, BenchOptions, KernelShare, Phase, Progress, StepTimes};
+use super::{
+    kernel_shares, median, ms, rate, rest_ms, BenchOptions, KernelShare, Phase, Progress, StepTimes,
+};
 use crate::kernels::profile::KernelTimes;
 use crate::kernels::{self, Act};
 use crate::optim::{AdamW, AdamWConfig};
@@ -217,7 +219,6 @@ pub fn run_stack(
 ) -> Result<StackReport> {
     let mut bench = StackBench::new(kernels, shape, opts.seed, device)?;
     let runs = opts.warmup + opts.iters;
-    let ms = |d: Duration| d.as_secs_f64() * 1e3;
     let mut forward = Vec::new();
     for run in 0..runs {
         let d = bench.forward()?;
@@ -242,7 +243,6 @@ pub fn run_stack(
     let step_runs: Vec<f64> = steps.iter().map(|s| ms(s.total())).collect();
     let (forward_ms, train_step_ms) = (median(&forward), median(&step_runs));
     let gflop = shape.forward_gflop();
-    let rate = |amount: f64, t: Option<f64>| t.filter(|&t| t > 0.0).map(|t| amount / (t / 1e3));
     let train_kernels = kernel_shares(&steps.iter().map(|s| s.kernels).collect::<Vec<_>>(), train_step_ms);
     Ok(StackReport {
         kernels: match kernels {

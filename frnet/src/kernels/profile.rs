@@ -64,17 +64,12 @@ static WORK: [AtomicU64; 7] = [const { AtomicU64::new(0) }; 7];
 /// `kernel`'s counters.
 #[inline]
 pub fn timed<R>(kernel: Kernel, work: u64, f: impl FnOnce() -> R) -> R {
-    let t = Instant::now();
-    let r = f();
-    let ns = t.elapsed().as_nanos() as u64;
-    NANOS[kernel as usize].fetch_add(ns, Ordering::Relaxed);
-    CALLS[kernel as usize].fetch_add(1, Ordering::Relaxed);
-    WORK[kernel as usize].fetch_add(work, Ordering::Relaxed);
-    r
+    let _scope = TimedScope::new(kernel, work);
+    f()
 }
 
-/// Adds the time until it is dropped to `kernel`'s counters: [`timed`] for code with early
-/// returns.
+/// Adds the time until it is dropped (and `work`) to `kernel`'s counters; for code with early
+/// returns, where [`timed`]'s closure would be awkward.
 pub struct TimedScope {
     kernel: Kernel,
     work: u64,
@@ -141,12 +136,6 @@ impl KernelTimes {
         self.work[kernel as usize]
     }
 
-    /// `work` per second in units of 10⁹ (GFLOP/s or GB/s); `None` without time.
-    pub fn rate(&self, kernel: Kernel) -> Option<f64> {
-        let s = self.time(kernel).as_secs_f64();
-        (s > 0.0 && self.work(kernel) > 0).then(|| self.work(kernel) as f64 / s / 1e9)
-    }
-
     /// Time of all families together.
     pub fn total(&self) -> Duration {
         Duration::from_nanos(self.nanos.iter().sum())
@@ -171,6 +160,5 @@ mod tests {
         assert!(d.time(Kernel::FrustumBackward) >= Duration::from_millis(2));
         assert!(d.total() >= d.time(Kernel::FrustumBackward));
         assert!(d.work(Kernel::FrustumBackward) >= 1000);
-        assert!(d.rate(Kernel::FrustumBackward).unwrap() > 0.0);
     }
 }
