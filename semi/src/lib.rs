@@ -1,8 +1,33 @@
-//! Mean-teacher semi-supervised training (LaserMix protocol, FRNet paper Tab. 2).
+//! Mean-teacher semi-supervised training (LaserMix protocol, FRNet paper Tab. 2), any mixer of
+//! the `mixing` crate pluggable.
 //!
-//! Not built yet: the loop lands with the issue "Mean-teacher semi-supervision and TOML
-//! experiment grids". The crate exists now so the workspace has its final shape and the
-//! dependency direction `mixing ← frnet ← semi ← experiments` is fixed from the start.
+//! The pieces, each in its own module: [`split`] (uniform label splits as list files),
+//! [`mean_teacher`] (the EMA teacher and the training loop), [`pseudo_label`] (confidence
+//! thresholding) and [`mix`] (pairing labeled and pseudo-labeled scans through a mixer).
+
+pub mod config;
+pub mod mean_teacher;
+pub mod mix;
+pub mod pseudo_label;
+pub mod split;
+
+pub use config::{MixerKind, SemiConfig, SemiRunConfig};
+pub use mean_teacher::{ema_update, Event, MeanTeacher, Outcome};
+pub use pseudo_label::pseudo_labels;
+pub use split::LabelSplit;
 
 pub use frnet;
 pub use mixing;
+
+/// A semi-supervised run failure, one line naming what and where.
+#[derive(Debug, thiserror::Error)]
+pub enum SemiError {
+    #[error("{0}")]
+    Config(String),
+    #[error("{path}: {what}")]
+    File { path: std::path::PathBuf, what: String },
+    #[error(transparent)]
+    Train(#[from] frnet::train::TrainError),
+    #[error("step {step}: {what}")]
+    Step { step: u64, what: String },
+}

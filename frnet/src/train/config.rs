@@ -168,18 +168,27 @@ impl ModelSpec {
             )
         })?;
         let mut table = toml::Table::try_from(&base).map_err(|e| format!("model: {e}"))?;
-        for (key, value) in &self.overrides {
-            if !table.contains_key(key) {
-                return Err(format!("model.overrides.{key}: not a model field"));
-            }
-            table.insert(key.clone(), value.clone());
-        }
+        merge_overrides(&mut table, &self.overrides, "model.overrides")?;
         let cfg: ModelConfig = toml::Value::Table(table)
             .try_into()
             .map_err(|e: toml::de::Error| format!("model.overrides: {}", e.message()))?;
         cfg.validate()?;
         Ok(cfg)
     }
+}
+
+/// Writes `over` into `base` key by key; a table merges into the table it replaces (so
+/// `grid.width = 256` keeps the grid's other fields). Every key must already exist in `base`.
+fn merge_overrides(base: &mut toml::Table, over: &toml::Table, path: &str) -> Result<(), String> {
+    for (key, value) in over {
+        let here = format!("{path}.{key}");
+        match (base.get_mut(key), value) {
+            (None, _) => return Err(format!("{here}: not a model field")),
+            (Some(toml::Value::Table(inner)), toml::Value::Table(sub)) => merge_overrides(inner, sub, &here)?,
+            (Some(slot), _) => *slot = value.clone(),
+        }
+    }
+    Ok(())
 }
 
 impl TrainConfig {
