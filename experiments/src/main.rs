@@ -14,6 +14,9 @@ use clap::{Parser, Subcommand};
 static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
 
 mod cmd;
+// Charts for the experiment grids; its callers land with the grid commands.
+#[allow(dead_code)]
+mod plot;
 mod progress;
 mod render;
 

@@ -71,7 +71,43 @@ impl Default for SemiConfig {
 impl SemiConfig {
     /// Range checks; errors name the key (`semi.fraction: ...`).
     pub fn validate(&self) -> Result<(), String> {
-        todo!("helper A")
+        let f = self.fraction;
+        if !(f > 0.0 && f <= 1.0) {
+            return Err(format!("semi.fraction: {f} is not in (0, 1]"));
+        }
+        let t = self.threshold;
+        if !(0.0..=1.0).contains(&t) {
+            return Err(format!("semi.threshold: {t} is not in [0, 1]"));
+        }
+        for (key, w) in [("consistency_weight", self.consistency_weight), ("mix_weight", self.mix_weight)] {
+            if !w.is_finite() || w < 0.0 {
+                return Err(format!("semi.{key}: {w} is not a finite non-negative weight"));
+            }
+        }
+        let m = self.ema_momentum;
+        if !(0.0..=1.0).contains(&m) {
+            return Err(format!("semi.ema_momentum: {m} is not in [0, 1]"));
+        }
+        if self.unlabeled_ratio == 0 {
+            return Err("semi.unlabeled_ratio: must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+impl SemiRunConfig {
+    /// Parses and validates a TOML text (`[semi]` beside the supervised run's tables, which sit
+    /// under `[train]`); `origin` names the file in messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
+        let cfg: SemiRunConfig =
+            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
+        cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.train.validate()?;
+        self.semi.validate()
     }
 }
 

@@ -76,17 +76,23 @@ impl Default for LossConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AugmentConfig {
-    /// `authors-train` (design §5, with FrustumMix on the model's grid), `none`, or a path to a
-    /// mixing pipeline TOML file.
+    /// `authors-train` (design §5, with FrustumMix on the model's grid), `global` (the
+    /// mean-teacher's global view of design §11: flip, rotate ±45°, scale, translate), `none`, or
+    /// a path to a mixing pipeline TOML file.
     pub train: String,
-    /// RangeInterpolation at training and test time (Tab. 4 "RI"); with `authors-train` it is the
+    /// RangeInterpolation at training and test time (Tab. 4 "RI"); with the presets it is the
     /// pipeline's last step.
     pub range_interp: bool,
+    /// The RangeInterpolation grid of the presets and of validation, instead of the dataset's
+    /// (see [`super::test_interp_for`]): lets a synthetic sensor written in the KITTI layout
+    /// interpolate on its own field of view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interp_grid: Option<mixing::GridSpec>,
 }
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { train: "authors-train".into(), range_interp: true }
+        Self { train: "authors-train".into(), range_interp: true, interp_grid: None }
     }
 }
 

@@ -103,13 +103,24 @@ pub fn test_interp(dataset: DatasetKind, ignore: u32) -> RangeInterp {
     interp
 }
 
+/// [`test_interp`] on `aug.interp_grid` when one is set (a synthetic sensor's own fov).
+pub fn test_interp_for(aug: &AugmentConfig, dataset: DatasetKind, ignore: u32) -> RangeInterp {
+    let mut interp = test_interp(dataset, ignore);
+    if let Some(grid) = aug.interp_grid {
+        interp.grid = grid;
+    }
+    interp
+}
+
 /// The training pipeline for `model`: the authors' (design §5) with FrustumMix on the model's
-/// grid, or none, or a TOML file; RangeInterpolation dropped when `range_interp` is off.
+/// grid, the mean-teacher's global view (design §11), or none, or a TOML file;
+/// RangeInterpolation dropped when `range_interp` is off.
 pub fn train_pipeline(
     aug: &AugmentConfig,
     dataset: DatasetKind,
     model: &ModelConfig,
 ) -> Result<Pipeline, String> {
+    let interp = test_interp_for(aug, dataset, model.ignore_index);
     let mut cfg = match aug.train.as_str() {
         "authors-train" => {
             let mut cfg = match dataset {
@@ -119,7 +130,7 @@ pub fn train_pipeline(
             for step in &mut cfg.steps {
                 match &mut step.op {
                     Op::FrustumMix(FrustumMix { grid, .. }) => *grid = model.grid,
-                    Op::RangeInterp(r) => *r = test_interp(dataset, model.ignore_index),
+                    Op::RangeInterp(r) => *r = interp.clone(),
                     _ => {}
                 }
             }
@@ -129,7 +140,12 @@ pub fn train_pipeline(
             }
             cfg
         }
-        "none" => PipelineConfig { steps: vec![mixing::Step::new(test_interp(dataset, model.ignore_index))] },
+        "global" => {
+            let mut cfg = PipelineConfig::lasermix_view();
+            cfg.steps.push(mixing::Step::new(interp));
+            cfg
+        }
+        "none" => PipelineConfig { steps: vec![mixing::Step::new(interp)] },
         path => {
             let text = std::fs::read_to_string(Path::new(path))
                 .map_err(|e| format!("augment.train: {path}: {e}"))?;
@@ -137,7 +153,7 @@ pub fn train_pipeline(
         }
     };
     // A pipeline file decides for itself; the presets follow the switch.
-    if !aug.range_interp && matches!(aug.train.as_str(), "authors-train" | "none") {
+    if !aug.range_interp && matches!(aug.train.as_str(), "authors-train" | "global" | "none") {
         cfg.steps.retain(|s| !matches!(s.op, Op::RangeInterp(_)));
     }
     Pipeline::new(cfg).map_err(|e| format!("augment.train: {e}"))

@@ -10,6 +10,6 @@ mod trainer;
 mod tests;
 
 pub use config::{AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, TrainConfig};
-pub use data::{sample_index, test_interp, train_pipeline, ScanSet};
+pub use data::{sample_index, test_interp, test_interp_for, train_pipeline, ScanSet};
 pub use objective::{frnet_loss, LossParts};
 pub use trainer::{Event, Observer, TrainError, Trainer};

@@ -212,3 +212,23 @@ fn config_errors_name_the_key() {
     .unwrap();
     assert!(!ok.model.build(DatasetKind::SemanticKitti).unwrap().point_fusion);
 }
+
+/// `global` is the mean-teacher's view of design §11 (+ RI per the switch, on `interp_grid`).
+#[test]
+fn global_preset_and_interp_grid() {
+    let model = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
+    let grid = mixing::GridSpec::new(&mixing::SensorProfile::nuscenes32(), 32, 1920);
+    let aug = AugmentConfig { train: "global".into(), range_interp: true, interp_grid: Some(grid) };
+    let steps = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap().config().steps.clone();
+    assert_eq!(steps[..4], mixing::PipelineConfig::lasermix_view().steps[..]);
+    let mixing::Op::RangeInterp(ri) = &steps[4].op else { panic!("{:?}", steps[4]) };
+    assert_eq!((ri.grid, ri.ignore_label), (grid, model.ignore_index));
+    assert_eq!(test_interp_for(&aug, DatasetKind::SemanticKitti, 19).grid, grid);
+    let plain = AugmentConfig::default();
+    assert_eq!(
+        test_interp_for(&plain, DatasetKind::SemanticKitti, 19),
+        test_interp(DatasetKind::SemanticKitti, 19)
+    );
+    let off = AugmentConfig { range_interp: false, ..aug };
+    assert_eq!(train_pipeline(&off, DatasetKind::SemanticKitti, &model).unwrap().config().steps.len(), 4);
+}

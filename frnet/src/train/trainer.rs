@@ -13,7 +13,7 @@ use mixing::{Pipeline, Scan};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::data::{sample_index, test_interp, train_pipeline, ScanSet};
+use super::data::{sample_index, test_interp_for, train_pipeline, ScanSet};
 use super::{frnet_loss, LossParts, TrainConfig};
 use crate::batch::Batch;
 use crate::checkpoint::{self, CheckpointMeta};
@@ -121,6 +121,14 @@ impl Trainer {
     /// Builds the model (seeded initialisation), optimiser, schedule and data.
     pub fn new(cfg: TrainConfig) -> Result<Self, TrainError> {
         cfg.validate().map_err(TrainError::Config)?;
+        let train = ScanSet::open(&cfg.data, Split::Train)?;
+        Self::with_train_set(cfg, train)
+    }
+
+    /// As [`Trainer::new`], training on `train` instead of the configured split (a label
+    /// split's labeled subset, for the semi-supervised baseline); validation is unchanged.
+    pub fn with_train_set(cfg: TrainConfig, train: ScanSet) -> Result<Self, TrainError> {
+        cfg.validate().map_err(TrainError::Config)?;
         let model_cfg = cfg.model.build(cfg.data.dataset).map_err(TrainError::Config)?;
         let device = Device::Cpu;
         let varmap = VarMap::new();
@@ -132,7 +140,6 @@ impl Trainer {
         let optimizer =
             AdamW::new(&varmap, cfg.optimizer).map_err(|e| TrainError::Config(format!("optimizer: {e}")))?;
         let schedule = OneCycle::new(cfg.schedule, cfg.train.steps);
-        let train = ScanSet::open(&cfg.data, Split::Train)?;
         if train.is_empty() || !train.labelled() {
             return Err(TrainError::Config(format!(
                 "data: the training split under {} needs scans with labels",
@@ -254,11 +261,10 @@ impl Trainer {
     /// Scores the validation split with the current weights.
     pub fn validate(&self) -> Result<Option<EvalReport>, TrainError> {
         let Some(val) = &self.val else { return Ok(None) };
-        let interp = self
-            .cfg
-            .augment
-            .range_interp
-            .then(|| test_interp(self.cfg.data.dataset, self.model_cfg.ignore_index));
+        let interp =
+            self.cfg.augment.range_interp.then(|| {
+                test_interp_for(&self.cfg.augment, self.cfg.data.dataset, self.model_cfg.ignore_index)
+            });
         let p =
             Predictor { model: &self.eval_model, eval: self.cfg.eval, interp, device: self.device.clone() };
         evaluate(&p, val, |_| {})

@@ -1,0 +1,172 @@
+//! `experiments run` end to end: every shipped experiment file at its smoke scale, `--dry-run`,
+//! and a grid killed between cells that resumes without losing a finished cell.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use e2e::{experiments_bin, s, text};
+
+fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/configs").join(name)
+}
+
+/// `experiments run CONFIG --set scale=smoke --out OUT` in `cwd` (synthetic data is cached there).
+fn smoke(cwd: &Path, name: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let cfg = config(name);
+    let mut args = vec!["run", s(&cfg), "--set", "scale=smoke", "--out", s(out), "--quiet"];
+    args.extend_from_slice(extra);
+    Command::new(experiments_bin()).args(&args).current_dir(cwd).output().expect("spawning experiments")
+}
+
+fn lines(path: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: bad line ({e}): {l}", path.display())))
+        .collect()
+}
+
+/// The number of cells × seeds that `--dry-run` lists.
+fn planned(cwd: &Path, name: &str, out: &Path) -> usize {
+    let o = smoke(cwd, name, out, &["--dry-run"]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{name} --dry-run: {stderr}");
+    assert!(!out.join("results.jsonl").exists(), "--dry-run ran something");
+    let n = stdout.lines().filter(|l| l.trim_start().starts_with('[')).count();
+    assert!(n > 0, "{name} --dry-run listed no cell: {stdout}");
+    n
+}
+
+fn is_png(path: &Path) -> bool {
+    std::fs::read(path).is_ok_and(|b| b.starts_with(b"\x89PNG\r\n\x1a\n"))
+}
+
+fn run_shipped(name: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cells = planned(dir.path(), name, &out);
+    let start = Instant::now();
+    let o = smoke(dir.path(), name, &out, &[]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{name} at smoke scale failed: {stderr}");
+    let results = lines(&out.join("results.jsonl"));
+    assert_eq!(results.len(), cells, "{name}: one result line per planned cell");
+    for r in &results {
+        let miou = r["metrics"]["miou"].as_f64().unwrap_or_else(|| panic!("{name}: no metrics.miou in {r}"));
+        assert!((0.0..=1.0).contains(&miou) || (0.0..=100.0).contains(&miou), "{name}: mIoU {miou}");
+        assert!(r["wall_s"].as_f64().is_some_and(|w| w > 0.0), "{name}: wall time in {r}");
+        assert!(r["per_class"].as_object().is_some_and(|m| !m.is_empty()), "{name}: per-class IoU in {r}");
+    }
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains('|'), "{name}: no table in summary.md");
+    assert!(stdout.contains('|'), "{name}: the table is not printed");
+    assert!(out.join("summary.csv").is_file());
+    for png in ["learning_curves.png", "loss.png", "bars.png"] {
+        assert!(is_png(&out.join("plots").join(png)), "{name}: plots/{png} is not a PNG");
+    }
+    eprintln!("{name}: {cells} cells at smoke scale in {:.1} s", start.elapsed().as_secs_f64());
+}
+
+macro_rules! shipped {
+    ($($test:ident => $file:literal),* $(,)?) => {
+        $(#[test] fn $test() { run_shipped($file) })*
+    };
+}
+
+shipped! {
+    semi_1pct_smoke => "semi_1pct.toml",
+    semi_10pct_smoke => "semi_10pct.toml",
+    semi_20pct_smoke => "semi_20pct.toml",
+    semi_50pct_smoke => "semi_50pct.toml",
+    semi_table_smoke => "semi_table.toml",
+    ablation_components_smoke => "ablation_components.toml",
+    ablation_resolution_smoke => "ablation_resolution.toml",
+    ablation_range_interp_smoke => "ablation_range_interp.toml",
+    ablation_mixing_smoke => "ablation_mixing.toml",
+    pilot_knn_smoke => "pilot_knn.toml",
+    benchmark_sup_smoke => "benchmark_sup.toml",
+}
+
+/// Every grid file in experiments/configs is covered by a smoke test above.
+#[test]
+fn every_shipped_grid_has_a_smoke_test() {
+    let covered = [
+        "semi_1pct.toml",
+        "semi_10pct.toml",
+        "semi_20pct.toml",
+        "semi_50pct.toml",
+        "semi_table.toml",
+        "ablation_components.toml",
+        "ablation_resolution.toml",
+        "ablation_range_interp.toml",
+        "ablation_mixing.toml",
+        "pilot_knn.toml",
+        "benchmark_sup.toml",
+        // A supervised `experiments train` file, not a grid (train_cli tests cover it).
+        "synth_frnet_cpu.toml",
+    ];
+    for entry in std::fs::read_dir(config("")).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        if name.ends_with(".toml") {
+            assert!(covered.contains(&name.as_str()), "experiments/configs/{name} has no smoke test");
+        }
+    }
+}
+
+/// Kills the run (SIGKILL) as soon as its first cell has finished, runs it again, and checks that
+/// the finished cell was kept as it was and every other cell ran.
+#[test]
+fn a_killed_grid_resumes_without_losing_a_finished_cell() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cells = planned(dir.path(), "semi_1pct.toml", &out);
+    let cfg = config("semi_1pct.toml");
+    let mut child = Command::new(experiments_bin())
+        .args(["run", s(&cfg), "--set", "scale=smoke", "--out", s(&out), "--quiet"])
+        .current_dir(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let first = loop {
+        let found = finished_results(&out);
+        if let Some(f) = found.first() {
+            break f.clone();
+        }
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before a cell finished");
+        assert!(Instant::now() < deadline, "no cell finished in 300 s");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let done_before = finished_results(&out);
+    assert!(done_before.len() < cells, "the whole grid finished before the kill; nothing to resume");
+    let kept = std::fs::read(&first).unwrap();
+    serde_json::from_slice::<serde_json::Value>(&kept).expect("a finished result is whole");
+
+    let o = smoke(dir.path(), "semi_1pct.toml", &out, &[]);
+    let (_, stderr) = text(&o);
+    assert!(o.status.success(), "the rerun failed: {stderr}");
+    assert!(stderr.contains("skip"), "the rerun does not say it skipped finished cells: {stderr}");
+    assert_eq!(std::fs::read(&first).unwrap(), kept, "a finished cell was run again");
+    assert_eq!(lines(&out.join("results.jsonl")).len(), cells);
+    assert_eq!(finished_results(&out).len(), cells);
+}
+
+/// Every `result.json` under `out/cells`, sorted.
+fn finished_results(out: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let Ok(cells) = std::fs::read_dir(out.join("cells")) else { return found };
+    for cell in cells.flatten() {
+        let Ok(seeds) = std::fs::read_dir(cell.path()) else { continue };
+        for seed in seeds.flatten() {
+            let r = seed.path().join("result.json");
+            if r.is_file() {
+                found.push(r);
+            }
+        }
+    }
+    found.sort();
+    found
+}
