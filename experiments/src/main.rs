@@ -14,8 +14,7 @@ use clap::{Parser, Subcommand};
 static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
 
 mod cmd;
-// Charts for the experiment grids; its callers land with the grid commands.
-#[allow(dead_code)]
+mod grid;
 mod plot;
 mod progress;
 mod render;
@@ -54,6 +53,10 @@ enum Command {
     Params(cmd::params::Args),
     /// Time the forward pass and a training step of a model preset on one scan.
     Bench(cmd::bench::Args),
+    /// Run an experiment grid from a TOML run file (cells × seeds, resumable; prints the table).
+    Run(cmd::run::Args),
+    /// Rebuild a grid's summary table, CSV and plots from its results.jsonl.
+    Report(cmd::report::Args),
 }
 
 fn main() -> ExitCode {
@@ -79,6 +82,8 @@ fn main() -> ExitCode {
         Command::EvalLabels(args) => cmd::eval_labels::run(args),
         Command::Params(args) => cmd::params::run(args),
         Command::Bench(args) => cmd::bench::run(args, cli.quiet),
+        Command::Run(args) => cmd::run::run(args, cli.quiet),
+        Command::Report(args) => cmd::report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

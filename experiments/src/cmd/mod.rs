@@ -7,6 +7,8 @@ pub mod eval_labels;
 pub mod infer;
 pub mod inspect;
 pub mod params;
+pub mod report;
+pub mod run;
 pub mod synth;
 pub mod train;
 

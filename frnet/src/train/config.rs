@@ -88,11 +88,32 @@ pub struct AugmentConfig {
     /// interpolate on its own field of view.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interp_grid: Option<mixing::GridSpec>,
+    /// RangeInterpolation's window at training and test time (Tab. 7; the authors' `1x3`).
+    #[serde(default = "default_window")]
+    pub interp_window: mixing::Window,
+    /// The mixing step of `authors-train` (Fig. 9b/c): `frustum_mix` (the authors'),
+    /// `laser_mix` (over the model grid's pitch range), `polar_mix`, or `none`.
+    #[serde(default = "default_mixer")]
+    pub mixer: String,
+}
+
+fn default_window() -> mixing::Window {
+    mixing::Window::W1x3
+}
+
+fn default_mixer() -> String {
+    "frustum_mix".into()
 }
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { train: "authors-train".into(), range_interp: true, interp_grid: None }
+        Self {
+            train: "authors-train".into(),
+            range_interp: true,
+            interp_grid: None,
+            interp_window: default_window(),
+            mixer: default_mixer(),
+        }
     }
 }
 
@@ -211,6 +232,12 @@ impl TrainConfig {
         self.optimizer.validate().map_err(|e| format!("[optimizer] {e}"))?;
         self.schedule.validate().map_err(|e| format!("[schedule] {e}"))?;
         self.eval.knn.validate().map_err(|e| format!("[eval.knn] {e}"))?;
+        if !["frustum_mix", "laser_mix", "polar_mix", "none"].contains(&self.augment.mixer.as_str()) {
+            return Err(format!(
+                "augment.mixer: unknown mixer '{}' (expected frustum_mix, laser_mix, polar_mix or none)",
+                self.augment.mixer
+            ));
+        }
         if self.data.max_points == Some(0) {
             return Err("data.max_points: must be at least 1".into());
         }

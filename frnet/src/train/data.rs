@@ -109,7 +109,32 @@ pub fn test_interp_for(aug: &AugmentConfig, dataset: DatasetKind, ignore: u32) -
     if let Some(grid) = aug.interp_grid {
         interp.grid = grid;
     }
+    interp.window = aug.interp_window;
     interp
+}
+
+/// Replaces the authors' FrustumMix step by `mixer` (Fig. 9b/c), same gate probability.
+fn swap_mixer(cfg: &mut PipelineConfig, mixer: &str, model: &ModelConfig) -> Result<(), String> {
+    let op = match mixer {
+        "frustum_mix" => return Ok(()),
+        "none" => None,
+        "laser_mix" => Some(Op::LaserMix(mixing::LaserMix {
+            fov_up_deg: model.grid.fov_up_deg,
+            fov_down_deg: model.grid.fov_down_deg,
+            ..mixing::LaserMix::default()
+        })),
+        "polar_mix" => Some(Op::PolarMix(mixing::PolarMix::default())),
+        other => return Err(format!("augment.mixer: unknown mixer '{other}'")),
+    };
+    match op {
+        None => cfg.steps.retain(|s| !matches!(s.op, Op::FrustumMix(_))),
+        Some(op) => {
+            for step in cfg.steps.iter_mut().filter(|s| matches!(s.op, Op::FrustumMix(_))) {
+                step.op = op.clone();
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The training pipeline for `model`: the authors' (design §5) with FrustumMix on the model's
@@ -134,6 +159,7 @@ pub fn train_pipeline(
                     _ => {}
                 }
             }
+            swap_mixer(&mut cfg, &aug.mixer, model)?;
             // POSS has no authors' instance class list; pasting is left out for it.
             if dataset == DatasetKind::SemanticPoss {
                 cfg.steps.retain(|s| !matches!(s.op, Op::InstanceCopy(_)));

@@ -1,0 +1,253 @@
+//! The grid loop: validate every cell, write `grid.toml`, skip finished (cell, seed)s, run the
+//! rest one by one, and after each write its result, `results.jsonl` and the summary.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use frnet::data::io::atomic_write;
+use indicatif::{MultiProgress, ProgressBar};
+use serde::Serialize;
+
+use super::config::TableSpec;
+use super::exec::{CellPlan, Executor, Progress};
+use super::plan::{run_dir, Cell, Plan};
+use super::results::{finished, result_path, unix_now, write_jsonl, write_result, ResultRecord};
+use super::summary::{note, CellInfo, Summary};
+use crate::progress;
+
+/// What a grid run did.
+#[derive(Debug)]
+pub struct RunOutcome {
+    pub ran: usize,
+    pub skipped: usize,
+    /// The Markdown table.
+    pub table: String,
+    /// results.jsonl, summary.md, summary.csv and the plots.
+    pub files: Vec<PathBuf>,
+}
+
+pub fn cell_json(cell: &Cell) -> serde_json::Value {
+    serde_json::to_value(&cell.doc).unwrap_or(serde_json::Value::Null)
+}
+
+fn info(cell: &Cell) -> CellInfo {
+    CellInfo {
+        index: cell.index,
+        name: cell.name.clone(),
+        axes: cell
+            .axes
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::to_value(v).unwrap_or_default()))
+            .collect(),
+        evals: cell.cfg.extra_eval.keys().cloned().collect(),
+    }
+}
+
+/// One line per cell: index, name, seeds, what it runs, done/pending.
+pub fn dry_run(plan: &Plan) -> String {
+    let out = plan.output();
+    let mut text = String::new();
+    for c in &plan.cells {
+        let cfg = &c.cfg;
+        let done = cfg
+            .seeds
+            .iter()
+            .filter(|&&s| super::results::read_result(&result_path(out, &c.name, s)).is_some())
+            .count();
+        let state = match done {
+            0 => "pending".to_string(),
+            d if d == cfg.seeds.len() => "done".to_string(),
+            d => format!("{d}/{} seeds done", cfg.seeds.len()),
+        };
+        let seeds: Vec<String> = cfg.seeds.iter().map(u64::to_string).collect();
+        text.push_str(&format!(
+            "{:>3}  {}  seeds [{}]: preset {}, mixer {}, fraction {}, {} steps, {}  [{state}]\n",
+            c.index,
+            c.name,
+            seeds.join(","),
+            cfg.model.preset,
+            cfg.semi.mixer.name(),
+            cfg.semi.fraction,
+            cfg.train.steps,
+            cfg.dataset.summary()
+        ));
+    }
+    text
+}
+
+#[derive(Serialize)]
+struct GridFile<'a> {
+    title: &'a str,
+    output: &'a Path,
+    scale: &'a str,
+    cells: Vec<GridCell<'a>>,
+}
+
+#[derive(Serialize)]
+struct GridCell<'a> {
+    index: usize,
+    name: &'a str,
+    axes: toml::Table,
+    config: &'a toml::Table,
+}
+
+fn write_grid_toml(plan: &Plan) -> Result<(), String> {
+    let first = &plan.cells[0].cfg;
+    let cells = plan
+        .cells
+        .iter()
+        .map(|c| GridCell {
+            index: c.index,
+            name: &c.name,
+            axes: c.axes.iter().cloned().collect(),
+            config: &c.doc,
+        })
+        .collect();
+    let file = GridFile { title: &first.title, output: &first.output, scale: &first.scale, cells };
+    let text = toml::to_string(&file).map_err(|e| format!("grid.toml: {e}"))?;
+    atomic_write(&plan.output().join("grid.toml"), text.as_bytes()).map_err(|e| e.to_string())
+}
+
+/// Rebuilds results.jsonl (grid order) and the summary from the finished results on disk.
+fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
+    let out = plan.output();
+    let mut records = Vec::new();
+    for c in &plan.cells {
+        for &s in &c.cfg.seeds {
+            if let Some(mut r) = finished(out, &c.name, s, &cell_json(c))? {
+                // Presentation keys follow the current file, so `report` shows the same table.
+                if let (Some(o), Some(now)) = (r.config.as_object_mut(), cell_json(c).as_object()) {
+                    for k in ["title", "table"] {
+                        match now.get(k) {
+                            Some(v) => o.insert(k.to_string(), v.clone()),
+                            None => o.remove(k),
+                        };
+                    }
+                }
+                records.push(r);
+            }
+        }
+    }
+    let jsonl = write_jsonl(out, &records)?;
+    let first = &plan.cells[0].cfg;
+    let steps: Vec<u64> = plan.cells.iter().map(|c| c.cfg.train.steps).collect();
+    let summary = Summary {
+        title: first.title.clone(),
+        table: first.table.clone(),
+        cells: plan.cells.iter().map(info).collect(),
+        records: &records,
+        note: note(&first.scale, &steps, &first.seeds, unix_now()),
+    };
+    let mut files = vec![jsonl];
+    files.extend(summary.write(out)?);
+    Ok((summary.table_md()?, files))
+}
+
+/// Runs the grid (or the one cell `only`, by name or index) with `exec`.
+pub fn run_grid(
+    plan: &Plan,
+    exec: &mut dyn Executor,
+    only: Option<&str>,
+    quiet: bool,
+) -> Result<RunOutcome, String> {
+    let selected: Vec<&Cell> = match only {
+        Some(which) => vec![plan.find(which)?],
+        None => plan.cells.iter().collect(),
+    };
+    for c in &plan.cells {
+        exec.validate(c).map_err(|e| format!("{}: cell {}: {e}", plan.origin, c.name))?;
+    }
+    let out = plan.output().to_path_buf();
+    // A result of another configuration anywhere in the grid fails before anything runs.
+    for c in &plan.cells {
+        for &s in &c.cfg.seeds {
+            finished(&out, &c.name, s, &cell_json(c))?;
+        }
+    }
+    let out_ref = &out;
+    let dirs: Vec<(usize, u64, PathBuf)> = selected
+        .iter()
+        .flat_map(|c| c.cfg.seeds.iter().map(move |&s| (c.index, s, run_dir(out_ref, &c.name, s))))
+        .collect();
+    let mut pending = Vec::new();
+    for (i, s, dir) in &dirs {
+        let cell = &plan.cells[*i];
+        if finished(&out, &cell.name, *s, &cell_json(cell))?.is_none() {
+            pending.push(CellPlan { cell, seed: *s, dir });
+        }
+    }
+    write_grid_toml(plan)?;
+    let skipped = dirs.len() - pending.len();
+    exec.prepare(&pending)?;
+    let multi = MultiProgress::new();
+    let cells_bar = multi.add(progress::bar(pending.len() as u64, "cells", quiet));
+    let step_bar = if quiet || cells_bar.is_hidden() {
+        ProgressBar::hidden()
+    } else {
+        multi.add(progress::bar(0, "steps", quiet))
+    };
+    let prog = Progress { bar: step_bar };
+    for run in &pending {
+        cells_bar.set_message(format!("{} seed {}", run.cell.name, run.seed));
+        let start = Instant::now();
+        let result = exec
+            .run_cell(run, &prog)
+            .map_err(|e| format!("cell {} seed {}: {e}", run.cell.name, run.seed))?;
+        let rec = ResultRecord {
+            cell: run.cell.name.clone(),
+            index: run.cell.index,
+            seed: run.seed,
+            axes: super::results::OrderedMap(info(run.cell).axes),
+            config: cell_json(run.cell),
+            metrics: result.metrics,
+            per_class: result.per_class,
+            extra: result.extra,
+            curve: result.curve,
+            steps: result.steps,
+            wall_s: start.elapsed().as_secs_f64(),
+            finished_at: unix_now(),
+        };
+        write_result(&run.dir.join("result.json"), &rec)?;
+        refresh(plan)?;
+        cells_bar.inc(1);
+    }
+    prog.bar.finish_and_clear();
+    cells_bar.finish_and_clear();
+    let (table, files) = refresh(plan)?;
+    Ok(RunOutcome { ran: pending.len(), skipped, table, files })
+}
+
+/// `experiments report DIR`: the summary again from `DIR/results.jsonl` alone.
+pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
+    let records = super::results::read_jsonl(&dir.join("results.jsonl"))?;
+    let mut records = records;
+    records.sort_by_key(|r| (r.index, r.seed));
+    let mut cells: Vec<CellInfo> = Vec::new();
+    for r in &records {
+        if !cells.iter().any(|c| c.name == r.cell) {
+            cells.push(CellInfo {
+                index: r.index,
+                name: r.cell.clone(),
+                axes: r.axes.0.clone(),
+                evals: r.extra.0.iter().map(|(k, _)| k.clone()).collect(),
+            });
+        }
+    }
+    let last = records.iter().max_by_key(|r| r.finished_at);
+    let config = last.map(|r| r.config.clone()).unwrap_or_default();
+    let table: TableSpec = match config.get("table") {
+        Some(t) => serde_json::from_value(t.clone()).map_err(|e| format!("{}: table: {e}", dir.display()))?,
+        None => Default::default(),
+    };
+    let title = config.get("title").and_then(|t| t.as_str()).unwrap_or_default().to_string();
+    let scale = config.get("scale").and_then(|t| t.as_str()).unwrap_or("cpu").to_string();
+    let steps: Vec<u64> = records.iter().map(|r| r.steps).collect();
+    let mut seeds: Vec<u64> = records.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let stamp = last.map_or(unix_now(), |r| r.finished_at);
+    let summary =
+        Summary { title, table, cells, records: &records, note: note(&scale, &steps, &seeds, stamp) };
+    let files = summary.write(dir)?;
+    Ok((summary.table_md()?, files))
+}

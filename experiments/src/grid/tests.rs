@@ -1,0 +1,314 @@
+//! Grid tests with a fake executor (no training).
+
+use std::path::Path;
+
+use super::exec::{CellPlan, Executor, Progress};
+use super::plan::{resolve, Cell, Plan};
+use super::results::{read_jsonl, result_path, CellResult, Metrics, OrderedMap};
+use super::runner::{dry_run, report, run_grid};
+
+const BASE: &str = r#"title = "Test grid"
+output = "unused"
+seeds = [0]
+
+[dataset]
+synthetic = "kitti64"
+cache = "unused-cache"
+
+[model]
+preset = "frnet-cpu"
+
+[loop]
+steps = 3
+
+[semi]
+threshold = 0.8
+
+[table]
+rows = ["semi.mixer"]
+cols = ["fraction"]
+labels = { none = "Sup.-only", laser_mix = "LaserMix", "0.01" = "1%" }
+
+[grid]
+semi.mixer = ["none", "laser_mix"]
+semi.fraction = [0.01, 0.1]
+
+[scales.smoke]
+loop.steps = 2
+dataset.max_points = 2000
+"#;
+
+fn plan(src: &str, sets: &[&str]) -> Result<Plan, String> {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    resolve(src, "grid.toml", &sets, None)
+}
+
+fn plan_out(src: &str, sets: &[&str], out: &Path) -> Plan {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    resolve(src, "grid.toml", &sets, Some(out)).unwrap()
+}
+
+fn names(p: &Plan) -> Vec<&str> {
+    p.cells.iter().map(|c| c.name.as_str()).collect()
+}
+
+/// Scores from the cell index and seed; records what ran.
+#[derive(Default)]
+struct Fake {
+    ran: Vec<(String, u64)>,
+}
+
+fn score(index: usize, seed: u64) -> f64 {
+    0.1 * index as f64 + 0.02 * seed as f64 + 0.3
+}
+
+impl Executor for Fake {
+    fn run_cell(&mut self, run: &CellPlan, _: &Progress) -> Result<CellResult, String> {
+        self.ran.push((run.cell.name.clone(), run.seed));
+        let m = score(run.cell.index, run.seed);
+        let metrics =
+            Metrics { miou: m, miou_sk_api: m / 2.0, macc: m, oacc: 0.9, miou_2d: None, miou_nearest: None };
+        Ok(CellResult {
+            metrics: metrics.clone(),
+            per_class: OrderedMap(vec![("car".into(), Some(m)), ("road".into(), None)]),
+            extra: OrderedMap(vec![("knn".into(), metrics)]),
+            curve: Default::default(),
+            steps: run.cell.cfg.train.steps,
+        })
+    }
+}
+
+#[test]
+fn expands_in_file_order() {
+    let p = plan(BASE, &[]).unwrap();
+    assert_eq!(
+        names(&p),
+        [
+            "mixer=none,fraction=0.01",
+            "mixer=none,fraction=0.1",
+            "mixer=laser_mix,fraction=0.01",
+            "mixer=laser_mix,fraction=0.1"
+        ]
+    );
+    let c: &Cell = &p.cells[2];
+    assert_eq!(c.cfg.semi.mixer, semi::MixerKind::LaserMix);
+    assert_eq!(c.cfg.semi.fraction, 0.01);
+    assert_eq!(c.cfg.semi.threshold, 0.8);
+    assert_eq!(c.cfg.train.steps, 3);
+    // Axis order follows the file, not the key order.
+    let src = BASE.replace(
+        "semi.mixer = [\"none\", \"laser_mix\"]\nsemi.fraction = [0.01, 0.1]",
+        "semi.fraction = [1.0, 0.5]\nsemi.mixer = [\"none\", \"laser_mix\"]",
+    );
+    let p = plan(&src, &[]).unwrap();
+    assert_eq!(names(&p)[..2], ["fraction=1.0,mixer=none", "fraction=1.0,mixer=laser_mix"]);
+    let d = dry_run(&p);
+    assert_eq!(d.lines().count(), 4);
+    assert!(d.contains("mixer laser_mix, fraction 1, 3 steps, synthetic kitti64 6x40  [pending]"), "{d}");
+}
+
+#[test]
+fn names_are_stable_and_sanitised() {
+    let base = BASE.split("[table]").next().unwrap();
+    let p = plan(&format!("{base}[grid]\n"), &[]).unwrap();
+    assert_eq!(names(&p), ["base"]);
+    let p = plan(&format!("{base}[grid]\neval.seed = [1]\nsemi.split_seed = [2]\nloop.seed2 = []\n"), &[]);
+    assert!(p.unwrap_err().contains("non-empty array"));
+    let src = format!(
+        "{base}[grid]\neval.seed = [1]\nsemi.split_seed = [2, 3]\nsemi.split_dir = [\"a b/c\", \"none\"]\n"
+    );
+    let p = plan(&src, &["table.rows=[]", "table.cols=[]"]);
+    let e = p.unwrap_err();
+    assert!(e.contains("in neither"), "{e}");
+    let p = plan(&src, &[]).unwrap();
+    assert_eq!(names(&p)[0], "seed=1,split_seed=2,split_dir=a_b_c");
+    // Two axes sharing a last segment are named by their full path.
+    let src = format!("{base}[grid]\neval.seed = [1]\nsemi.split_seed = [2]\ndataset.synth_seed = [4]\nsemi.mixer = [\"none\"]\n");
+    let p = plan(&src, &[]).unwrap();
+    assert_eq!(names(&p), ["seed=1,split_seed=2,synth_seed=4,mixer=none"]);
+    let src =
+        format!("{base}[grid]\neval.seed = [1]\nloop.val_every = [0]\n[grid.extra_eval.k]\nseed = [5]\n");
+    let p = plan(&src, &[]).unwrap();
+    assert_eq!(names(&p), ["eval.seed=1,val_every=0,extra_eval.k.seed=5"]);
+    // Values that sanitise alike stay apart.
+    let src = format!("{base}[grid]\nsemi.split_dir = [\"a b\", \"a/b\"]\n");
+    let p = plan(&src, &[]).unwrap();
+    assert_ne!(p.cells[0].name, p.cells[1].name);
+    assert!(p.cells[0].name.starts_with("split_dir=a_b+"));
+    assert_eq!(plan(&src, &[]).unwrap().cells[0].name, p.cells[0].name);
+}
+
+#[test]
+fn set_overrides() {
+    let p = plan(BASE, &["loop.steps=5", "seeds=[0,1]", "scale=smoke", "title=a b"]).unwrap();
+    let c = &p.cells[0].cfg;
+    assert_eq!((c.train.steps, c.seeds.clone(), c.title.as_str()), (5, vec![0, 1], "a b"));
+    assert_eq!(c.dataset.max_points, Some(2000), "the smoke scale applied");
+    let p = plan(BASE, &["semi.mixer=polar_mix", "table.rows=[]"]).unwrap();
+    assert_eq!(names(&p), ["fraction=0.01", "fraction=0.1"]);
+    assert!(p.cells.iter().all(|c| c.cfg.semi.mixer == semi::MixerKind::PolarMix));
+    let p = plan(BASE, &["grid.semi.mixer=['polar_mix']"]).unwrap();
+    assert_eq!(names(&p)[0], "mixer=polar_mix,fraction=0.01");
+}
+
+#[test]
+fn scales() {
+    let p = plan(BASE, &["scale=smoke"]).unwrap();
+    assert_eq!(p.cells[0].cfg.train.steps, 2);
+    let p = plan(&format!("scale = \"smoke\"\n{BASE}"), &[]).unwrap();
+    assert_eq!(p.cells[0].cfg.dataset.max_points, Some(2000));
+    assert_eq!(plan(BASE, &["scale=cpu"]).unwrap().cells[0].cfg.train.steps, 3);
+    let e = plan(BASE, &["scale=paper"]).unwrap_err();
+    assert!(e.contains("unknown scale 'paper'") && e.contains("smoke"), "{e}");
+    let e = plan(&BASE.replace("loop.steps = 2", "loop.stepz = 2"), &["scale=smoke"]).unwrap_err();
+    assert!(e.contains("[scales.smoke] line 28") && e.contains("stepz"), "{e}");
+}
+
+#[test]
+fn unknown_keys_name_key_and_line() {
+    let e = plan(&format!("titel = \"x\"\n{BASE}"), &[]).unwrap_err();
+    assert!(e.starts_with("grid.toml: line 1: unknown field `titel`"), "{e}");
+    let e = plan(&BASE.replace("threshold = 0.8", "threshold = 0.8\nfractoin = 0.1"), &[]).unwrap_err();
+    assert!(e.starts_with("grid.toml: line 17: unknown field `fractoin`"), "{e}");
+    let e = plan(&BASE.replace("semi.fraction = [", "semi.fractoin = ["), &[]).unwrap_err();
+    assert!(e.contains("[grid] line 25") && e.contains("fractoin"), "{e}");
+    let e = plan(BASE, &["semi.fractoin=0.5"]).unwrap_err();
+    assert!(e.contains("--set semi.fractoin=0.5") && e.contains("unknown field `fractoin`"), "{e}");
+    let e = plan(BASE, &["loop.steps=many"]).unwrap_err();
+    assert!(e.contains("--set loop.steps=many"), "{e}");
+    let e = plan("a = [1,\n", &[]).unwrap_err();
+    assert!(e.starts_with("grid.toml: line 1, column 8: unclosed array"), "{e}");
+}
+
+#[test]
+fn loop_seed_is_rejected() {
+    let e = plan(&BASE.replace("steps = 3", "steps = 3\nseed = 4"), &[]).unwrap_err();
+    assert!(e.contains("line 14: loop.seed: not allowed"), "{e}");
+    let e = plan(BASE, &["loop.seed=1"]).unwrap_err();
+    assert!(e.contains("--set loop.seed=1"), "{e}");
+    let e = plan(BASE, &["grid.loop.seed=[1,2]"]).unwrap_err();
+    assert!(e.contains("loop.seed"), "{e}");
+}
+
+#[test]
+fn resumes_and_rejects_changed_configs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let p = plan_out(BASE, &["seeds=[0,1]"], &out);
+    assert_eq!(p.output(), out.as_path());
+    let mut fake = Fake::default();
+    let r = run_grid(&p, &mut fake, None, true).unwrap();
+    assert!(result_path(&out, "mixer=none,fraction=0.01", 1)
+        .ends_with("cells/mixer=none,fraction=0.01/seed-1/result.json"));
+    assert_eq!((r.ran, r.skipped, fake.ran.len()), (8, 0, 8));
+    assert!(out.join("grid.toml").is_file());
+    let lines = read_jsonl(&out.join("results.jsonl")).unwrap();
+    assert_eq!(lines.len(), 8);
+    assert_eq!((lines[1].cell.as_str(), lines[1].seed), ("mixer=none,fraction=0.01", 1));
+    assert_eq!(lines[3].axes.0[1], ("semi.fraction".to_string(), serde_json::json!(0.1)));
+    let mut again = Fake::default();
+    let r = run_grid(&p, &mut again, None, true).unwrap();
+    assert_eq!((r.ran, r.skipped, again.ran.len()), (0, 8, 0));
+    std::fs::remove_file(result_path(&out, "mixer=laser_mix,fraction=0.1", 1)).unwrap();
+    let mut third = Fake::default();
+    run_grid(&p, &mut third, None, true).unwrap();
+    assert_eq!(third.ran, [("mixer=laser_mix,fraction=0.1".to_string(), 1)]);
+    // One cell by name or index.
+    let mut one = Fake::default();
+    let p2 = plan_out(BASE, &["seeds=[0,1,2]"], &out);
+    run_grid(&p2, &mut one, Some("1"), true).unwrap();
+    assert_eq!(one.ran, [("mixer=none,fraction=0.1".to_string(), 2)]);
+    assert!(run_grid(&p2, &mut one, Some("nope"), true).unwrap_err().contains("no such cell"));
+    // A presentation change is fine, a training change is an error naming the cell.
+    assert!(run_grid(&plan_out(BASE, &["seeds=[0,1]", "title=new"], &out), &mut Fake::default(), None, true)
+        .is_ok());
+    let e =
+        run_grid(&plan_out(BASE, &["seeds=[0,1]", "loop.steps=9"], &out), &mut Fake::default(), None, true)
+            .unwrap_err();
+    assert!(e.contains("cell mixer=none,fraction=0.01 seed 0") && e.contains("another --out"), "{e}");
+}
+
+#[test]
+fn summary_table_csv_and_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let p = plan_out(BASE, &["seeds=[0,1]", "table.per_class=true"], &out);
+    let mut fake = Fake::default();
+    // Run three of the four cells.
+    for i in ["0", "1", "2"] {
+        run_grid(&p, &mut fake, Some(i), true).unwrap();
+    }
+    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    // Cell 0: 30 % and 32 %: mean 31.0, sample std sqrt(2)·1 ≈ 1.4.
+    let expected = "| mixer \\ fraction | 1% | 0.1 |\n|---|---|---|\n\
+                    | Sup.-only | 31.0 ± 1.4 | 41.0 ± 1.4 |\n| LaserMix | 51.0 ± 1.4 | — |\n";
+    assert_eq!(r.table, expected);
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.starts_with("# Test grid\n\n| mixer"), "{md}");
+    assert!(md.contains("Scale `cpu`, 3 steps, seeds 0, 1") && md.contains("## Per-class IoU"), "{md}");
+    assert!(md.contains("| mixer=none,fraction=0.01 | 31.0 ± 1.4 | — |"), "{md}");
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 5);
+    assert!(rows[0].starts_with("cell,mixer,fraction,n_seeds,miou_mean_pct,miou_std_pct,"), "{}", rows[0]);
+    assert!(rows[1].starts_with("\"mixer=none,fraction=0.01\",none,0.01,2,31.0000,1.4142,"), "{}", rows[1]);
+    assert!(rows[4].starts_with("\"mixer=laser_mix,fraction=0.1\",laser_mix,0.1,0,,,"), "{}", rows[4]);
+    // The report rebuilds the same table from results.jsonl alone.
+    std::fs::remove_file(out.join("summary.md")).unwrap();
+    let (table, files) = report(&out).unwrap();
+    assert!(table.starts_with("| mixer \\ fraction | 1% | 0.1 |\n"), "{table}");
+    assert!(table.contains("| LaserMix | 51.0 ± 1.4 | — |"), "{table}");
+    assert!(files.iter().any(|f| f.ends_with("summary.md")) && out.join("summary.md").is_file());
+    // A folder holding nothing but results.jsonl.
+    let alone = dir.path().join("alone");
+    std::fs::create_dir(&alone).unwrap();
+    std::fs::copy(out.join("results.jsonl"), alone.join("results.jsonl")).unwrap();
+    let (again, _) = report(&alone).unwrap();
+    assert_eq!(again, table);
+    assert!(std::fs::read_to_string(alone.join("summary.md")).unwrap().contains("## Per-class IoU"));
+    let csv = std::fs::read_to_string(alone.join("summary.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains(",knn.miou_mean_pct,"), "{csv}");
+    assert_eq!(csv.lines().count(), 4, "report knows the cells with results only");
+    // Pseudo-axes: metrics in the columns, one row per mixer and fraction.
+    let p = plan_out(
+        BASE,
+        &[
+            "seeds=[0,1]",
+            "table.rows=['mixer','fraction']",
+            "table.cols=['metric']",
+            "table.metrics=['miou','miou_sk_api']",
+        ],
+        &out,
+    );
+    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    assert!(r.table.starts_with("| mixer / fraction \\ metric | mIoU | mIoU (SK-API) |"), "{}", r.table);
+    assert!(r.table.contains("| Sup.-only, 1% | 31.0 ± 1.4 | 15.5 ± 0.7 |"), "{}", r.table);
+    let out2 = dir.path().join("out2");
+    let p = plan_out(BASE, &["extra_eval.knn.tta=true", "table.cols=['fraction','eval']"], &out2);
+    assert!(p.cells[0].cfg.extra_eval["knn"].tta);
+    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    assert!(
+        r.table.starts_with("| mixer \\ fraction / eval | 1%, main | 1%, knn | 0.1, main |"),
+        "{}",
+        r.table
+    );
+    assert!(r.table.contains("| Sup.-only | 30.0 | 30.0 | — | — |"), "{}", r.table);
+}
+
+#[test]
+fn semi_run_config_of_a_cell() {
+    let p = plan(BASE, &["dataset.synthetic=nuscenes32", "dataset.scribble=true", "seeds=[3]"]).unwrap();
+    let dir = std::path::PathBuf::from("x/cells/a/seed-3");
+    let cfg = super::exec::semi_run_config(&p.cells[0].cfg, 3, dir.clone()).unwrap();
+    assert_eq!(cfg.train.train.seed, 3);
+    assert_eq!(cfg.train.output, dir);
+    assert_eq!(cfg.train.data.dataset, frnet::data::DatasetKind::ScribbleKitti);
+    assert_eq!(cfg.train.data.root, Path::new("unused-cache/nuscenes32-6x40-s0-scribble"));
+    assert_eq!(cfg.train.data.train_sequences.as_deref().unwrap().len(), 5);
+    assert_eq!(cfg.train.data.val_sequences, Some(vec!["05".to_string()]));
+    let grid = cfg.train.model.overrides["grid"].as_table().unwrap();
+    assert_eq!(grid["fov_up_deg"].as_float(), Some(10.0));
+    assert!(cfg.train.validate().is_ok());
+    let e = plan(BASE, &["dataset.root=/data", "dataset.format=semantickitti"]).unwrap_err();
+    assert!(e.contains("dataset.root: not allowed with dataset.synthetic"), "{e}");
+}
