@@ -22,7 +22,9 @@ fn smoke(cwd: &Path, name: &str, out: &Path, extra: &[&str]) -> std::process::Ou
 fn lines(path: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     text.lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: bad line ({e}): {l}", path.display())))
+        .map(|l| {
+            serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: bad line ({e}): {l}", path.display()))
+        })
         .collect()
 }
 
@@ -32,7 +34,11 @@ fn planned(cwd: &Path, name: &str, out: &Path) -> usize {
     let (stdout, stderr) = text(&o);
     assert!(o.status.success(), "{name} --dry-run: {stderr}");
     assert!(!out.join("results.jsonl").exists(), "--dry-run ran something");
-    let n = stdout.lines().filter(|l| l.trim_start().starts_with('[')).count();
+    // One line per cell: `  3  mixer=laser_mix  seeds [0]: ...`; the smoke files have one seed.
+    let n = stdout
+        .lines()
+        .filter(|l| l.split_whitespace().next().is_some_and(|w| w.parse::<usize>().is_ok()))
+        .count();
     assert!(n > 0, "{name} --dry-run listed no cell: {stdout}");
     n
 }
@@ -148,7 +154,13 @@ fn a_killed_grid_resumes_without_losing_a_finished_cell() {
     let o = smoke(dir.path(), "semi_1pct.toml", &out, &[]);
     let (_, stderr) = text(&o);
     assert!(o.status.success(), "the rerun failed: {stderr}");
-    assert!(stderr.contains("skip"), "the rerun does not say it skipped finished cells: {stderr}");
+    let skipped: usize = stderr
+        .split(" already finished")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the rerun does not say what it skipped: {stderr}"));
+    assert_eq!(skipped, done_before.len(), "{stderr}");
     assert_eq!(std::fs::read(&first).unwrap(), kept, "a finished cell was run again");
     assert_eq!(lines(&out.join("results.jsonl")).len(), cells);
     assert_eq!(finished_results(&out).len(), cells);

@@ -20,9 +20,9 @@ pub mod doc;
 pub mod exec;
 pub mod names;
 pub mod plan;
+pub mod plots;
 pub mod results;
 pub mod runner;
-pub mod plots;
 pub mod summary;
 #[cfg(test)]
 mod tests;

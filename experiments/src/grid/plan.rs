@@ -176,7 +176,11 @@ pub fn resolve(src: &str, origin: &str, sets: &[String], out: Option<&Path>) -> 
             cell_axes.push((dotted(&a.path), a.values[c].clone()));
             let picked = match (&a.variants, &a.values[c]) {
                 (Some(table), Value::String(name)) => variant_overrides(src, a, table, name),
-                _ => vec![Override { path: a.path.clone(), value: a.values[c].clone(), origin: a.origin.clone() }],
+                _ => vec![Override {
+                    path: a.path.clone(),
+                    value: a.values[c].clone(),
+                    origin: a.origin.clone(),
+                }],
             };
             apply(&mut doc, &picked)?;
             overrides.extend(picked);

@@ -51,7 +51,9 @@ pub fn write_plots(out: &Path, summary: &Summary) -> Result<Vec<PathBuf>, String
     let paths = [dir.join("learning_curves.png"), dir.join("loss.png"), dir.join("bars.png")];
     let title = &summary.title;
     line_chart(&paths[0], &format!("{title}: validation{seed_note}"), "step", "mIoU (%)", &val)
-        .and_then(|_| line_chart(&paths[1], &format!("{title}: training loss{seed_note}"), "step", "loss", &loss))
+        .and_then(|_| {
+            line_chart(&paths[1], &format!("{title}: training loss{seed_note}"), "step", "loss", &loss)
+        })
         .and_then(|_| bar_chart(&paths[2], title, &format!("{metric} (%), mean ± std over seeds"), &bars))
         .map_err(|e| e.to_string())?;
     Ok(paths.to_vec())

@@ -312,3 +312,59 @@ fn semi_run_config_of_a_cell() {
     let e = plan(BASE, &["dataset.root=/data", "dataset.format=semantickitti"]).unwrap_err();
     assert!(e.contains("dataset.root: not allowed with dataset.synthetic"), "{e}");
 }
+
+const VARIANTS: &str = r#"output = "unused"
+
+[dataset]
+synthetic = "kitti64"
+
+[model]
+preset = "frnet-cpu"
+
+[table]
+rows = ["row"]
+cols = ["mixer"]
+
+[variants.row.plain]
+model.overrides.fusion_head = false
+model.overrides.frustum_supervision = false
+
+[variants.row.full]
+
+[variants.row.tta]
+eval.tta = true
+augment.range_interp = false
+
+[grid]
+augment.mixer = ["frustum_mix", "laser_mix"]
+"#;
+
+#[test]
+fn variants_are_an_axis_in_file_order_applying_their_keys_together() {
+    let p = plan(VARIANTS, &[]).unwrap();
+    assert_eq!(
+        names(&p),
+        [
+            "row=plain,mixer=frustum_mix",
+            "row=plain,mixer=laser_mix",
+            "row=full,mixer=frustum_mix",
+            "row=full,mixer=laser_mix",
+            "row=tta,mixer=frustum_mix",
+            "row=tta,mixer=laser_mix"
+        ]
+    );
+    let model = |c: &Cell| c.cfg.model.build(frnet::data::DatasetKind::SemanticKitti).unwrap();
+    let (plain, full, tta) = (&p.cells[0], &p.cells[2], &p.cells[5]);
+    assert!(!model(plain).fusion_head && !model(plain).frustum_supervision);
+    assert!(model(full).fusion_head && model(full).frustum_supervision && !full.cfg.eval.tta);
+    assert!(tta.cfg.eval.tta && !tta.cfg.augment.range_interp && tta.cfg.augment.mixer == "laser_mix");
+    assert_eq!(plain.axes[0], ("variants.row".to_string(), toml::Value::String("plain".into())));
+
+    // A bad key inside a variant names the variant and its line.
+    let bad = VARIANTS.replace("eval.tta = true", "eval.ttaa = true");
+    let e = plan(&bad, &[]).unwrap_err();
+    assert!(e.contains("[variants.row.tta] line 20") && e.contains("ttaa"), "{e}");
+    // A variant must be a table.
+    let e = plan(&VARIANTS.replace("[variants.row.full]\n", "[variants.row]\nfull = 3\n"), &[]).unwrap_err();
+    assert!(e.contains("variants.row: expected tables"), "{e}");
+}

@@ -74,7 +74,7 @@ impl Default for LossConfig {
 
 /// Which augmentation pipeline runs on every training scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct AugmentConfig {
     /// `authors-train` (design §5, with FrustumMix on the model's grid), `global` (the
     /// mean-teacher's global view of design §11: flip, rotate ±45°, scale, translate), `none`, or

@@ -218,7 +218,12 @@ fn config_errors_name_the_key() {
 fn global_preset_and_interp_grid() {
     let model = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
     let grid = mixing::GridSpec::new(&mixing::SensorProfile::nuscenes32(), 32, 1920);
-    let aug = AugmentConfig { train: "global".into(), range_interp: true, interp_grid: Some(grid) };
+    let aug = AugmentConfig {
+        train: "global".into(),
+        range_interp: true,
+        interp_grid: Some(grid),
+        ..AugmentConfig::default()
+    };
     let steps = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap().config().steps.clone();
     assert_eq!(steps[..4], mixing::PipelineConfig::lasermix_view().steps[..]);
     let mixing::Op::RangeInterp(ri) = &steps[4].op else { panic!("{:?}", steps[4]) };
@@ -231,4 +236,37 @@ fn global_preset_and_interp_grid() {
     );
     let off = AugmentConfig { range_interp: false, ..aug };
     assert_eq!(train_pipeline(&off, DatasetKind::SemanticKitti, &model).unwrap().config().steps.len(), 4);
+}
+
+#[test]
+fn augment_mixer_and_interp_window_reach_the_pipeline() {
+    use mixing::{Op, Window};
+    let model = ModelConfig::preset("frnet-cpu", DatasetKind::SemanticKitti).unwrap();
+    let ops = |aug: &AugmentConfig| -> Vec<Op> {
+        let p = train_pipeline(aug, DatasetKind::SemanticKitti, &model).unwrap();
+        p.config().steps.iter().map(|s| s.op.clone()).collect()
+    };
+    let base = AugmentConfig::default();
+    assert!(ops(&base).iter().any(|o| matches!(o, Op::FrustumMix(_))));
+    let laser = ops(&AugmentConfig { mixer: "laser_mix".into(), ..base.clone() });
+    assert!(!laser.iter().any(|o| matches!(o, Op::FrustumMix(_))));
+    let Some(Op::LaserMix(l)) = laser.iter().find(|o| matches!(o, Op::LaserMix(_))) else {
+        panic!("no LaserMix step in {laser:?}")
+    };
+    assert_eq!((l.fov_up_deg, l.fov_down_deg), (model.grid.fov_up_deg, model.grid.fov_down_deg));
+    let polar = ops(&AugmentConfig { mixer: "polar_mix".into(), ..base.clone() });
+    assert!(polar.iter().any(|o| matches!(o, Op::PolarMix(_))));
+    let none = ops(&AugmentConfig { mixer: "none".into(), ..base.clone() });
+    assert_eq!(none.len() + 1, ops(&base).len());
+
+    let cross = AugmentConfig { interp_window: Window::Cross3x3, ..base.clone() };
+    let Some(Op::RangeInterp(r)) = ops(&cross).into_iter().find(|o| matches!(o, Op::RangeInterp(_))) else {
+        panic!("no RangeInterp step")
+    };
+    assert_eq!(r.window, Window::Cross3x3);
+    assert_eq!(test_interp_for(&cross, DatasetKind::SemanticKitti, 19).window, Window::Cross3x3);
+
+    let text = "output = \"x\"\n[data]\ndataset = \"semantickitti\"\nroot = \"x\"\n[model]\npreset = \"frnet-cpu\"\n[augment]\ntrain = \"authors-train\"\nrange_interp = true\nmixer = \"mix3d\"\n";
+    let e = TrainConfig::from_toml(text, "t.toml").unwrap_err();
+    assert!(e.contains("augment.mixer") && e.contains("mix3d"), "{e}");
 }
