@@ -250,7 +250,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
     bar.finish_and_clear();
     let map = kind.label_map();
-    let names: Vec<&str> = (0..map.num_classes() as u32).map(|c| map.class_name(c)).collect();
+    let names = map.class_names();
     if args.json {
         println!("{}", to_json(&plan, &report, &names)?);
         return Ok(());

@@ -228,7 +228,7 @@ pub fn run(args: Args) -> Result<()> {
             [] => bail!("no files to score"),
         }
     }
-    let names: Vec<&str> = (0..map.num_classes() as u32).map(|c| map.class_name(c)).collect();
+    let names = map.class_names();
     let report = matrix.report(&names);
     for f in &failures {
         eprintln!("error: {f}");

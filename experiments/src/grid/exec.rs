@@ -165,7 +165,7 @@ impl Executor for SemiExecutor {
             })
             .map_err(|e| e.to_string())?;
         let map = kind.label_map();
-        let names: Vec<&str> = (0..map.num_classes() as u32).map(|c| map.class_name(c)).collect();
+        let names = map.class_names();
         let report = outcome.report.report(&names);
         let per_class = OrderedMap(report.classes.iter().map(|c| (c.name.clone(), c.iou)).collect());
         let mut extra = Vec::new();

@@ -132,6 +132,11 @@ impl LabelMap {
         }
     }
 
+    /// The name of every training class, in id order (a report's column heads).
+    pub fn class_names(&self) -> Vec<&'static str> {
+        (0..self.num_classes() as u32).map(|c| self.class_name(c)).collect()
+    }
+
     /// Official class name of a training id; "ignore" for the ignore index, "invalid" beyond.
     pub fn class_name(&self, train: u32) -> &'static str {
         match self.classes.get(train as usize) {

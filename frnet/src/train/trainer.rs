@@ -349,7 +349,7 @@ impl Trainer {
     fn validate_and_keep(&mut self, obs: &mut dyn Observer) -> Result<(), TrainError> {
         let Some(report) = self.validate()? else { return Ok(()) };
         let map = self.cfg.data.dataset.label_map();
-        let names: Vec<&str> = (0..map.num_classes() as u32).map(|c| map.class_name(c)).collect();
+        let names = map.class_names();
         let r = report.report(&names);
         let ev = Event::Eval {
             step: self.step,

@@ -57,7 +57,7 @@ impl MeanTeacher {
     fn eval_event(&mut self, obs: &mut dyn FnMut(&Event)) -> Result<(EvalReport, f64), SemiError> {
         let report = self.evaluate()?;
         let map = self.cfg.train.data.dataset.label_map();
-        let names: Vec<&str> = (0..map.num_classes() as u32).map(|c| map.class_name(c)).collect();
+        let names = map.class_names();
         let r = report.report(&names);
         let ev = Event::Eval {
             step: self.step,
