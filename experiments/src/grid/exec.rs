@@ -149,11 +149,19 @@ impl Executor for SemiExecutor {
         let mut curve = Curve::default();
         let outcome = mt
             .run(&mut |e: &Event| match e {
-                Event::Step { step, loss, .. } => {
+                Event::Step { step, loss, pseudo_kept, teacher_confidence, .. } => {
                     if loss.is_finite() {
                         curve.loss.push((*step, *loss));
                     }
-                    progress.step(*step, format!("loss {loss:.3}"));
+                    let teacher = if *teacher_confidence > 0.0 {
+                        format!(
+                            ", teacher confidence {teacher_confidence:.2}, {:.1} % kept",
+                            100.0 * pseudo_kept
+                        )
+                    } else {
+                        String::new()
+                    };
+                    progress.step(*step, format!("loss {loss:.3}{teacher}"));
                 }
                 Event::Eval { step, miou, .. } => {
                     if miou.is_finite() {

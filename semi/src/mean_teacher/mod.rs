@@ -53,6 +53,9 @@ pub enum Event {
         consistency: f64,
         /// Share of unlabeled points whose pseudo-label passed the threshold.
         pseudo_kept: f64,
+        /// Mean teacher confidence (best non-ignore class probability) over the unlabeled
+        /// points: how far the teacher is from the threshold.
+        teacher_confidence: f64,
         grad_norm: f64,
         step_s: f64,
     },

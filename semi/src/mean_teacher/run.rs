@@ -35,7 +35,15 @@ impl MeanTeacher {
                 let batch = t.batch_for_step(step)?;
                 let (parts, grad_norm) = t.train_step(&batch)?;
                 let (loss, sup) = (parts.total, parts.total);
-                Ok(StepOut { loss, sup, mix: 0.0, consistency: 0.0, pseudo_kept: 0.0, grad_norm })
+                Ok(StepOut {
+                    loss,
+                    sup,
+                    mix: 0.0,
+                    consistency: 0.0,
+                    pseudo_kept: 0.0,
+                    teacher_confidence: 0.0,
+                    grad_norm,
+                })
             }
             Engine::Semi(s) => s.train_step(step, lr),
         }
@@ -111,6 +119,7 @@ impl MeanTeacher {
                     mix: r.mix,
                     consistency: r.consistency,
                     pseudo_kept: r.pseudo_kept,
+                    teacher_confidence: r.teacher_confidence,
                     grad_norm: r.grad_norm,
                     step_s: t0.elapsed().as_secs_f64(),
                 };

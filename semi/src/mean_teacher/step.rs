@@ -52,6 +52,7 @@ pub(super) struct StepOut {
     pub mix: f64,
     pub consistency: f64,
     pub pseudo_kept: f64,
+    pub teacher_confidence: f64,
     pub grad_norm: f64,
 }
 
@@ -66,6 +67,15 @@ fn subsample(scan: Scan, max: Option<usize>, seed: u64, k: u64) -> Scan {
         }
         None => scan,
     }
+}
+
+/// Mean over rows of the largest probability outside the ignore class.
+fn mean_confidence(probs: &[f32], classes: usize, ignore: usize) -> f64 {
+    let rows = probs.chunks_exact(classes.max(1));
+    let n = rows.len().max(1) as f64;
+    let best =
+        |r: &[f32]| r.iter().enumerate().filter(|&(k, _)| k != ignore).fold(0f32, |m, (_, &p)| m.max(p));
+    rows.map(|r| best(r) as f64).sum::<f64>() / n
 }
 
 impl SemiState {
@@ -142,6 +152,7 @@ impl SemiState {
         let probs: Vec<f32> = t_unl.flatten_all().and_then(|t| t.to_vec1()).map_err(&fail)?;
         let labels = pseudo_labels(&probs, self.model_cfg.num_classes, semi.threshold, ignore);
         let kept = labels.iter().filter(|&&l| l != ignore).count() as f64 / labels.len().max(1) as f64;
+        let confidence = mean_confidence(&probs, self.model_cfg.num_classes, ignore as usize);
         for (b, scan) in unl_scans.iter_mut().enumerate() {
             scan.semantic = Some(labels[unl.offsets[b]..unl.offsets[b + 1]].to_vec());
         }
@@ -218,7 +229,19 @@ impl SemiState {
             mix: mix_v,
             consistency: cons_v,
             pseudo_kept: kept,
+            teacher_confidence: confidence,
             grad_norm,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn mean_confidence_skips_the_ignore_class() {
+        // Rows' best non-ignore (class 1 ignored) probabilities: 0.1 and 0.5.
+        let probs = [0.1, 0.8, 0.1, 0.5, 0.2, 0.3];
+        assert!((super::mean_confidence(&probs, 3, 1) - 0.3).abs() < 1e-7);
+        assert_eq!(super::mean_confidence(&[], 3, 1), 0.0);
     }
 }
