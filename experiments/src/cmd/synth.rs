@@ -1,10 +1,10 @@
 //! `experiments synth`: write the synthetic LiDAR benchmark in the SemanticKITTI layout.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{anyhow, Context, Result};
-use frnet::synth::{prepare_output, write_dataset, Prepared, Profile, SynthConfig};
+use frnet::synth::{prepare_output, write_dataset, Prepared, Profile, SynthConfig, SynthInfo};
 
 use super::require_positive;
 use crate::progress;
@@ -54,7 +54,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         first_sequence: args.first_sequence,
     };
     let info_path = args.out.join("synth.toml");
-    if let Prepared::UpToDate(info) = prepare_output(&cfg, &args.out, args.force)? {
+    if let Some(info) = generate(&cfg, &args.out, args.force, quiet)? {
         eprintln!(
             "{} already holds these {} scans ({} points); nothing to do (see {})",
             args.out.display(),
@@ -62,22 +62,31 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
             info.points_total,
             info_path.display()
         );
-        return Ok(());
     }
-    let total = (args.sequences * args.scans_per_sequence) as u64;
+    Ok(())
+}
+
+/// Writes the synthetic dataset `cfg` into `out` with a progress bar and a closing line, or
+/// returns the info of the finished dataset already there (then nothing is written). Shared by
+/// `experiments synth` and the grids' synthetic cache.
+pub fn generate(cfg: &SynthConfig, out: &Path, force: bool, quiet: bool) -> Result<Option<SynthInfo>> {
+    if let Prepared::UpToDate(info) = prepare_output(cfg, out, force)? {
+        return Ok(Some(info));
+    }
+    let total = (cfg.sequences * cfg.scans_per_sequence) as u64;
     let bar = progress::bar(total, "synth", quiet);
     let start = Instant::now();
-    let info = write_dataset(&cfg, &args.out, &mut |done, _| bar.set_position(done as u64))
-        .with_context(|| format!("writing the synthetic benchmark to {}", args.out.display()))?;
+    let info = write_dataset(cfg, out, &mut |done, _| bar.set_position(done as u64))
+        .with_context(|| format!("writing the synthetic benchmark to {}", out.display()))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     eprintln!(
         "wrote {total} {} scans to {} in {secs:.1} s ({:.0} ms per scan); sensor and class map in {}",
-        profile.name(),
-        args.out.display(),
+        cfg.profile.name(),
+        out.display(),
         1000.0 * secs / total as f64,
-        info_path.display()
+        out.join("synth.toml").display()
     );
     debug_assert_eq!(info.scans_written as u64, total);
-    Ok(())
+    Ok(None)
 }

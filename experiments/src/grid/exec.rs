@@ -2,19 +2,17 @@
 //! run configuration a cell becomes, and the real executor (synthetic cache + mean teacher).
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use candle_core::Device;
 use frnet::eval::{evaluate, Predictor};
-use frnet::synth::{prepare_output, write_dataset, Prepared, Profile};
+use frnet::synth::Profile;
 use frnet::train::{test_interp_for, TrainConfig};
 use indicatif::ProgressBar;
 use semi::{Event, MeanTeacher, SemiRunConfig};
 
-use super::config::{RunConfig, SynthSource};
+use super::config::RunConfig;
 use super::plan::Cell;
 use super::results::{CellResult, Curve, Metrics, OrderedMap};
-use crate::progress;
 
 /// One (cell, seed) to run, and its run folder (the TrainConfig `output`).
 #[derive(Debug, Clone, Copy)]
@@ -100,25 +98,6 @@ pub struct SemiExecutor {
     pub quiet: bool,
 }
 
-fn generate(s: &SynthSource, quiet: bool) -> Result<(), String> {
-    let err = |e: frnet::synth::SynthError| format!("{}: {e}", s.dir.display());
-    if let Prepared::UpToDate(_) = prepare_output(&s.cfg, &s.dir, false).map_err(err)? {
-        return Ok(());
-    }
-    let total = (s.cfg.sequences * s.cfg.scans_per_sequence) as u64;
-    let bar = progress::bar(total, "synth", quiet);
-    let start = Instant::now();
-    write_dataset(&s.cfg, &s.dir, &mut |done, _| bar.set_position(done as u64)).map_err(err)?;
-    bar.finish_and_clear();
-    eprintln!(
-        "wrote {total} synthetic {} scans to {} in {:.1} s",
-        s.cfg.profile,
-        s.dir.display(),
-        start.elapsed().as_secs_f64()
-    );
-    Ok(())
-}
-
 impl Executor for SemiExecutor {
     fn validate(&self, cell: &Cell) -> Result<(), String> {
         let cfg = semi_run_config(&cell.cfg, 0, PathBuf::new())?;
@@ -131,7 +110,8 @@ impl Executor for SemiExecutor {
         for run in pending {
             if let Some(s) = run.cell.cfg.dataset.synth()? {
                 if !done.contains(&s.dir) {
-                    generate(&s, self.quiet)?;
+                    crate::cmd::synth::generate(&s.cfg, &s.dir, false, self.quiet)
+                        .map_err(|e| format!("{e:#}"))?;
                     done.push(s.dir);
                 }
             }

@@ -113,10 +113,11 @@ fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
     let out = plan.output();
     let mut records = Vec::new();
     for c in &plan.cells {
+        let now = cell_json(c);
         for &s in &c.cfg.seeds {
-            if let Some(mut r) = finished(out, &c.name, s, &cell_json(c))? {
+            if let Some(mut r) = finished(out, &c.name, s, &now)? {
                 // Presentation keys follow the current file, so `report` shows the same table.
-                if let (Some(o), Some(now)) = (r.config.as_object_mut(), cell_json(c).as_object()) {
+                if let (Some(o), Some(now)) = (r.config.as_object_mut(), now.as_object()) {
                     for k in ["title", "table"] {
                         match now.get(k) {
                             Some(v) => o.insert(k.to_string(), v.clone()),
