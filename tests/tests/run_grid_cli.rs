@@ -59,7 +59,8 @@ fn run_shipped(name: &str) {
     assert_eq!(results.len(), cells, "{name}: one result line per planned cell");
     for r in &results {
         let miou = r["metrics"]["miou"].as_f64().unwrap_or_else(|| panic!("{name}: no metrics.miou in {r}"));
-        assert!((0.0..=1.0).contains(&miou) || (0.0..=100.0).contains(&miou), "{name}: mIoU {miou}");
+        // Metrics are stored as fractions.
+        assert!((0.0..=1.0).contains(&miou), "{name}: mIoU {miou}");
         assert!(r["wall_s"].as_f64().is_some_and(|w| w > 0.0), "{name}: wall time in {r}");
         assert!(r["per_class"].as_object().is_some_and(|m| !m.is_empty()), "{name}: per-class IoU in {r}");
     }
