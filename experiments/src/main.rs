@@ -13,11 +13,7 @@ use clap::{Parser, Subcommand};
 #[global_allocator]
 static GLOBAL: frnet::alloc::MiMalloc = frnet::alloc::MiMalloc;
 
-mod cmd;
-mod grid;
-mod plot;
-mod progress;
-mod render;
+use experiments::cmd;
 
 #[derive(Parser)]
 #[command(
@@ -87,6 +83,11 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // Some cells of a grid failed, the others finished: listed already, status 1.
+        Err(e) if e.is::<cmd::run::CellsFailed>() => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

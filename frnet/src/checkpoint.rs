@@ -6,7 +6,8 @@
 //! <dir>/model.safetensors      every VarMap variable by name, BN running stats included
 //! <dir>/config.json            the model config (pretty JSON)
 //! <dir>/optimizer.safetensors  AdamW::state_tensors (optional)
-//! <dir>/state.json             CheckpointMeta
+//! <dir>/state.json             CheckpointMeta (with how to evaluate the model: `eval`)
+//! <dir>/student.safetensors    a mean-teacher run's student (model.safetensors is its teacher)
 //! ```
 //!
 //! The safetensors files are plain `safetensors` (readable by Python's `safetensors`, names as
@@ -26,9 +27,20 @@ pub const MODEL_FILE: &str = "model.safetensors";
 pub const CONFIG_FILE: &str = "config.json";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 pub const META_FILE: &str = "state.json";
+pub const STUDENT_FILE: &str = "student.safetensors";
+
+/// How the run scored the model it saved, so `eval` and `infer` score it the same way by default:
+/// the dataset kind (and with it the class map), the class names, and the test-time
+/// RangeInterpolation (window and grid; `null` when the run validated without one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSpec {
+    pub dataset: crate::data::DatasetKind,
+    pub classes: Vec<String>,
+    pub interp: Option<mixing::RangeInterp>,
+}
 
 /// Where a run stands when its checkpoint is written (`state.json`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
     /// Optimiser steps done (the next step to run).
     pub step: u64,
@@ -41,6 +53,13 @@ pub struct CheckpointMeta {
     /// Anything else the trainer wants back on resume (RNG state, data position); `null` if none.
     #[serde(default)]
     pub extra: serde_json::Value,
+    /// Bytes of the run's `events.jsonl` when this checkpoint was written: a resumed run cuts
+    /// the file back to them, so its events read as one uninterrupted run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub events_bytes: Option<u64>,
+    /// How to evaluate the saved model (absent in checkpoints written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval: Option<EvalSpec>,
 }
 
 /// What is wrong with one tensor of a checkpoint, against what the model (or optimiser) holds.
@@ -153,6 +172,19 @@ pub fn save_checkpoint<C: Serialize>(
     optimizer: Option<&AdamW>,
     meta: &CheckpointMeta,
 ) -> Result<(), CheckpointError> {
+    save_checkpoint_with(dir, varmap, &[], config, optimizer, meta)
+}
+
+/// [`save_checkpoint`] with further weight files beside `model.safetensors` (a mean-teacher
+/// run's student as `student.safetensors`), in the same atomic swap.
+pub fn save_checkpoint_with<C: Serialize>(
+    dir: &Path,
+    varmap: &candle_nn::VarMap,
+    extra: &[(&'static str, &candle_nn::VarMap)],
+    config: &C,
+    optimizer: Option<&AdamW>,
+    meta: &CheckpointMeta,
+) -> Result<(), CheckpointError> {
     let name = dir
         .file_name()
         .ok_or_else(|| dir_err(dir, "cannot save", "the path has no final directory name"))?
@@ -172,7 +204,7 @@ pub fn save_checkpoint<C: Serialize>(
         }
     }
     fs::create_dir(&tmp).map_err(|e| dir_err(&tmp, "creating", e))?;
-    if let Err(e) = write_contents(dir, &tmp, varmap, config, optimizer, meta) {
+    if let Err(e) = write_contents(dir, &tmp, varmap, extra, config, optimizer, meta) {
         let _ = fs::remove_dir_all(&tmp);
         return Err(e);
     }
@@ -206,15 +238,19 @@ fn write_contents<C: Serialize>(
     dir: &Path,
     tmp: &Path,
     varmap: &candle_nn::VarMap,
+    extra: &[(&'static str, &candle_nn::VarMap)],
     config: &C,
     optimizer: Option<&AdamW>,
     meta: &CheckpointMeta,
 ) -> Result<(), CheckpointError> {
-    let weights: HashMap<String, Tensor> = {
-        let data = varmap.data().lock().expect("VarMap lock poisoned");
+    let weights = |vm: &candle_nn::VarMap| -> HashMap<String, Tensor> {
+        let data = vm.data().lock().expect("VarMap lock poisoned");
         data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect()
     };
-    write_safetensors(dir, tmp, MODEL_FILE, &weights)?;
+    write_safetensors(dir, tmp, MODEL_FILE, &weights(varmap))?;
+    for (file, vm) in extra {
+        write_safetensors(dir, tmp, file, &weights(vm))?;
+    }
     write_json(dir, tmp, CONFIG_FILE, config)?;
     if let Some(opt) = optimizer {
         let state = opt.state_tensors().map_err(|e| file_err(dir, OPTIMIZER_FILE, e))?;
@@ -284,20 +320,29 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
 /// dtype mismatch are errors naming the tensor; unlike `VarMap::load`, everything is checked
 /// before the first variable is set, so a failed load changes nothing.
 pub fn load_weights(dir: &Path, varmap: &candle_nn::VarMap) -> Result<(), CheckpointError> {
+    load_weights_from(dir, MODEL_FILE, varmap)
+}
+
+/// [`load_weights`] from another weight file of the checkpoint (`student.safetensors`).
+pub fn load_weights_from(
+    dir: &Path,
+    file: &'static str,
+    varmap: &candle_nn::VarMap,
+) -> Result<(), CheckpointError> {
     require_dir(dir)?;
-    let tensors = read_safetensors(dir, MODEL_FILE)?;
+    let tensors = read_safetensors(dir, file)?;
     let data = varmap.data().lock().expect("VarMap lock poisoned");
     let wanted = data.iter().map(|(k, v)| (k.as_str(), (v.dims(), v.dtype())));
     check_tensors(&tensors, wanted).map_err(|problem| CheckpointError::Tensor {
         dir: dir.to_path_buf(),
-        file: MODEL_FILE,
+        file,
         problem,
     })?;
     for (name, var) in data.iter() {
-        let t = tensors[name].to_device(var.device()).map_err(|e| file_err(dir, MODEL_FILE, e))?;
+        let t = tensors[name].to_device(var.device()).map_err(|e| file_err(dir, file, e))?;
         var.set(&t).map_err(|e| CheckpointError::Tensor {
             dir: dir.to_path_buf(),
-            file: MODEL_FILE,
+            file,
             problem: TensorProblem::invalid(name, e),
         })?;
     }

@@ -55,6 +55,7 @@ fn meta(step: u64) -> CheckpointMeta {
         best_metric: Some(0.625),
         metric_name: "miou".into(),
         extra: serde_json::json!({"epoch": 2}),
+        ..Default::default()
     }
 }
 

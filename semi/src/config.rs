@@ -1,6 +1,9 @@
-//! The semi-supervised settings (`[semi]` of a run file) and the whole run's configuration.
+//! The semi-supervised settings: `[semi]` of the run file (frnet's [`TrainConfig`] with this
+//! section in its extension slot).
 
 use std::path::PathBuf;
+
+use frnet::train::TrainConfig;
 
 use serde::{Deserialize, Serialize};
 
@@ -50,6 +53,9 @@ pub struct SemiConfig {
     pub ema_momentum: f64,
     /// Reuse a split folder (`labeled.txt`, `unlabeled.txt`) instead of sampling one.
     pub split_dir: Option<PathBuf>,
+    /// Also validate the student (the teacher is always validated); off by default, as each
+    /// validation costs a pass over the validation split.
+    pub eval_student: bool,
 }
 
 impl Default for SemiConfig {
@@ -64,6 +70,7 @@ impl Default for SemiConfig {
             mix_weight: 1.0,
             ema_momentum: 0.01,
             split_dir: None,
+            eval_student: false,
         }
     }
 }
@@ -95,28 +102,6 @@ impl SemiConfig {
     }
 }
 
-impl SemiRunConfig {
-    /// Parses and validates a TOML text (`[semi]` beside the supervised run's tables, which sit
-    /// under `[train]`); `origin` names the file in messages.
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let cfg: SemiRunConfig =
-            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
-        cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
-        Ok(cfg)
-    }
-
-    pub fn validate(&self) -> Result<(), String> {
-        self.train.validate()?;
-        self.semi.validate()
-    }
-}
-
-/// A semi-supervised run: the supervised run's configuration (data, model, loss, optimiser,
-/// schedule, augmentation of the labeled scans, loop, evaluation, output) plus `[semi]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SemiRunConfig {
-    pub train: frnet::train::TrainConfig,
-    #[serde(default)]
-    pub semi: SemiConfig,
-}
+/// A run file with its `[semi]` section: the document `experiments train` and every grid cell
+/// read (absent `[semi]`: supervised training on all labels).
+pub type SemiRunConfig = TrainConfig<SemiConfig>;

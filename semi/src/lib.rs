@@ -2,23 +2,25 @@
 //! the `mixing` crate pluggable.
 //!
 //! The pieces, each in its own module: [`split`] (uniform label splits as list files),
-//! [`mean_teacher`] (the EMA teacher and the training loop), [`pseudo_label`] (confidence
-//! thresholding) and [`mix`] (pairing labeled and pseudo-labeled scans through a mixer).
+//! [`mean_teacher`] (the EMA teacher and its step), [`pseudo_label`] (confidence thresholding),
+//! [`mix`] (pairing labeled and pseudo-labeled scans through a mixer) and [`run`] (a whole run).
 //!
-//! A run is a [`SemiRunConfig`] (the supervised run's `[train]` tables plus `[semi]`) handed to
-//! [`MeanTeacher::new`], which checks it, and [`MeanTeacher::run`], which trains, evaluates the
-//! teacher and writes `events.jsonl`, the split lists and `checkpoints/final`. `mixer = none`
-//! is the supervised baseline on the labeled split. The README maps every setting to design §11.
+//! A run is a run file ([`SemiRunConfig`]: frnet's `TrainConfig` with `[semi]`) handed to
+//! [`SemiRun::new`], which checks it, and [`SemiRun::run`], which trains in frnet's one loop:
+//! the same events, `best`/`last` checkpoints and resume as a supervised run. `mixer = none`
+//! is supervised training on the labeled split. The README maps every setting to design §11.
 
 pub mod config;
 pub mod mean_teacher;
 pub mod mix;
 pub mod pseudo_label;
+pub mod run;
 pub mod split;
 
 pub use config::{MixerKind, SemiConfig, SemiRunConfig};
-pub use mean_teacher::{copy_weights, ema_update, Event, MeanTeacher, Outcome};
+pub use mean_teacher::{copy_weights, ema_update, MeanTeacherStep};
 pub use pseudo_label::pseudo_labels;
+pub use run::SemiRun;
 pub use split::LabelSplit;
 
 pub use frnet;
@@ -38,6 +40,4 @@ pub enum SemiError {
     File { path: std::path::PathBuf, what: String },
     #[error(transparent)]
     Train(#[from] frnet::train::TrainError),
-    #[error("step {step}: {what}")]
-    Step { step: u64, what: String },
 }

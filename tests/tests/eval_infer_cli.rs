@@ -34,6 +34,7 @@ fn save_model(dir: &Path, cfg: &ModelConfig, seed: u64) {
         best_metric: None,
         metric_name: "miou_present".into(),
         extra: Value::Null,
+        ..Default::default()
     };
     save_checkpoint(dir, &vm, cfg, None, &meta).unwrap();
 }

@@ -34,9 +34,15 @@ pub struct ModelArgs {
     /// and shifted; their per-point softmax is averaged.
     #[arg(long)]
     pub tta: bool,
-    /// Switch off test-time RangeInterpolation (Tab. 4 "RI"; on by default, as the authors test).
+    /// Switch off test-time RangeInterpolation (Tab. 4 "RI"). By default the checkpoint's own
+    /// (the window and grid its run validated with, none if it validated without), else the
+    /// dataset's (the authors' 1×3).
     #[arg(long)]
     pub no_interp: bool,
+    /// Use the dataset's default RangeInterpolation (the authors' 1×3 on its grid) instead of
+    /// the one the checkpoint records.
+    #[arg(long, conflicts_with = "no_interp")]
+    pub dataset_interp: bool,
     /// KNN post-processing of per-pixel models: side S of the search window (odd; RangeNet++ 5).
     #[arg(long, value_name = "S")]
     pub knn_search: Option<usize>,
@@ -82,10 +88,25 @@ impl ModelArgs {
         }
     }
 
-    /// Validates the flags, then loads the checkpoint and checks it against `kind`.
-    pub fn plan(&self, kind: DatasetKind) -> Result<ModelPlan> {
+    /// Validates the flags, then loads the checkpoint and checks it against the dataset: `given`
+    /// (`--dataset`), else the one the checkpoint records, else `guess()`.
+    pub fn plan(&self, given: Option<DatasetKind>, guess: impl FnOnce() -> DatasetKind) -> Result<ModelPlan> {
         let eval = EvalConfig { tta: self.tta, knn: self.knn()?, seed: self.seed };
         let loaded = load_model(&self.checkpoint, &Device::Cpu)?;
+        let spec = loaded.meta.eval.clone();
+        let kind = given.or(spec.as_ref().map(|s| s.dataset)).unwrap_or_else(guess);
+        if let Some(s) =
+            spec.as_ref().filter(|s| s.dataset.label_map().class_names() != kind.label_map().class_names())
+        {
+            bail!(
+                "checkpoint {}: its run validated on {} ({} classes), but --dataset {} has another class map ({} classes)",
+                self.checkpoint.display(),
+                s.dataset.name(),
+                s.classes.len(),
+                kind.name(),
+                kind.label_map().num_classes()
+            );
+        }
         let map = kind.label_map();
         let cfg = &loaded.cfg;
         if cfg.num_classes != map.num_classes() + 1 || cfg.ignore_index != map.ignore_index() {
@@ -101,7 +122,11 @@ impl ModelArgs {
                 map.ignore_index()
             );
         }
-        let interp = (!self.no_interp).then(|| test_interp(kind, cfg.ignore_index));
+        let interp = match (&spec, self.no_interp, self.dataset_interp) {
+            (_, true, _) => None,
+            (Some(s), false, false) if s.dataset == kind => s.interp.clone(),
+            _ => Some(test_interp(kind, cfg.ignore_index)),
+        };
         // `loaded.model` runs on detached weights (`frnet::model::inference_model`): over the
         // variables every forward would keep its graph alive (15.9 GB for the paper model).
         Ok(ModelPlan { checkpoint: self.checkpoint.clone(), kind, loaded, eval, interp })
@@ -157,9 +182,10 @@ pub struct Args {
     /// scan list file (`frnet::data::nuscenes_list` format) whose scans all have labels.
     #[arg(long)]
     data: PathBuf,
-    /// Benchmark: label map, sensor and RangeInterpolation grid.
-    #[arg(long, value_enum, default_value = "semantickitti")]
-    dataset: Dataset,
+    /// Benchmark: label map, sensor and RangeInterpolation grid; default the dataset the
+    /// checkpoint's run validated on (semantickitti for checkpoints that do not say).
+    #[arg(long, value_enum)]
+    dataset: Option<Dataset>,
     /// Comma-separated sequences to score (KITTI layout); default the dataset's val split
     /// (SemanticKITTI 08, SemanticPOSS 02). A synthetic benchmark has 00, 01, …
     #[arg(long, value_delimiter = ',', value_name = "SS,..")]
@@ -238,11 +264,11 @@ fn expected_labels(kind: DatasetKind, r: &ScanRef) -> String {
 }
 
 pub fn run(args: Args, quiet: bool) -> Result<()> {
-    let kind = args.dataset.kind();
     if let Some(n) = args.max_scans {
         require_positive("--max-scans", n)?;
     }
-    let plan = args.model.plan(kind)?;
+    let plan = args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::SemanticKitti)?;
+    let kind = plan.kind;
     let set = scan_set(&args, kind)?;
     let bar = progress::bar(set.len() as u64, "eval", quiet);
     let report = evaluate(&plan.predictor(), &set, |done| bar.set_position(done as u64))

@@ -36,8 +36,9 @@ pub struct Args {
     /// The label file for one input file; otherwise the output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Benchmark of the scans (reader, label map, RangeInterpolation grid); default guessed
-    /// from the first file's name: `.pcd.bin` is nuScenes, anything else SemanticKITTI.
+    /// Benchmark of the scans (reader, label map, RangeInterpolation grid); default the dataset
+    /// the checkpoint's run validated on, else guessed from the first file's name: `.pcd.bin`
+    /// is nuScenes, anything else SemanticKITTI.
     #[arg(long, value_enum)]
     dataset: Option<Dataset>,
     /// Also write `NAME.ply` beside each label file, coloured by predicted class.
@@ -191,11 +192,9 @@ fn predict_one(plan: &ModelPlan, predictor: &frnet::eval::Predictor, job: &Job, 
 
 pub fn run(args: Args, quiet: bool) -> Result<()> {
     let (layout, jobs) = plan_jobs(&args)?;
-    let kind = match args.dataset {
-        Some(d) => d.kind(),
-        None => DatasetKind::guess_from_path(&jobs[0].input),
-    };
-    let plan = args.model.plan(kind)?;
+    let plan =
+        args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::guess_from_path(&jobs[0].input))?;
+    let kind = plan.kind;
     if layout != Layout::File {
         // A bad output path fails before the first prediction.
         std::fs::create_dir_all(&args.out)

@@ -45,5 +45,16 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     for f in &done.files {
         eprintln!("wrote {}", f.display());
     }
-    Ok(())
+    if done.failed.is_empty() {
+        return Ok(());
+    }
+    for f in &done.failed {
+        eprintln!("failed: cell {} seed {}: {}", f.cell, f.seed, f.error);
+    }
+    Err(CellsFailed(done.failed.len()).into())
 }
+
+/// Some (cell, seed)s failed; the binary exits with status 1.
+#[derive(Debug, thiserror::Error)]
+#[error("{0} (cell, seed) runs failed (listed above; each folder has its error.txt); a rerun retries them")]
+pub struct CellsFailed(pub usize);

@@ -1,11 +1,15 @@
-//! `experiments train CONFIG.toml`: supervised FRNet training (design §7) with a progress bar
-//! (loss, lr, points/s), periodic validation and `best` / `last` checkpoints in the run folder.
+//! `experiments train FILE.toml`: one run of a run file (design §7; with `[semi]`, the mean
+//! teacher of §11) with a progress bar (loss, lr, points/s), periodic validation and `best` /
+//! `last` checkpoints in the run folder. The file is a grid file without the grid's own keys;
+//! a grid cell with the same settings writes the same events and checkpoints.
 
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context, Result};
-use frnet::train::{Event, TrainConfig, Trainer};
+use frnet::train::Event;
+use semi::{SemiRun, SemiRunConfig};
 
+use crate::grid::exec::generate_synthetic;
 use crate::progress;
 
 #[derive(Debug, clap::Args)]
@@ -26,10 +30,34 @@ pub struct Args {
     dry_run: bool,
 }
 
+fn observer(bar: &indicatif::ProgressBar) -> impl FnMut(&Event) + '_ {
+    let mut last_eval = String::new();
+    move |e: &Event| match e {
+        Event::Step { step, lr, loss, points_per_s, .. } => {
+            bar.set_position(*step);
+            bar.set_message(format!(
+                "loss {:.3} lr {:.2e} {:.0} pts/s{last_eval}",
+                loss.total, lr, points_per_s
+            ));
+        }
+        Event::Eval { step, model, scores, .. } => {
+            let (p, sk) = (100.0 * scores.miou_present, 100.0 * scores.miou_sk_api);
+            last_eval = format!(" | {model} mIoU {p:.1} % (present) {sk:.1} % (SK-API)");
+            bar.println(format!(
+                "step {step}: {model} validation mIoU {p:.2} % present classes, {sk:.2} % SK-API (all classes)"
+            ));
+        }
+        Event::Checkpoint { kind, path, .. } if kind == "best" => {
+            bar.println(format!("  best checkpoint → {}", path.display()));
+        }
+        _ => {}
+    }
+}
+
 pub fn run(args: Args, quiet: bool) -> Result<()> {
     let origin = args.config.display().to_string();
     let text = std::fs::read_to_string(&args.config).with_context(|| format!("reading {origin}"))?;
-    let mut cfg = TrainConfig::from_toml(&text, &origin).map_err(|e| anyhow!(e))?;
+    let mut cfg = SemiRunConfig::from_toml(&text, &origin).map_err(|e| anyhow!(e))?;
     if let Some(steps) = args.steps {
         cfg.train.steps = steps;
     }
@@ -38,57 +66,34 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     }
     cfg.validate().map_err(|e| anyhow!("{origin}: {e}"))?;
     if args.dry_run {
-        let model = cfg.model.build(cfg.data.dataset).map_err(|e| anyhow!(e))?;
-        let pipeline =
-            frnet::train::train_pipeline(&cfg.augment, cfg.data.dataset, &model).map_err(|e| anyhow!(e))?;
+        let cfg = cfg.resolved().map_err(|e| anyhow!("{origin}: {e}"))?;
+        let kind = cfg.kind().map_err(|e| anyhow!(e))?;
+        let model = cfg.model.build(kind).map_err(|e| anyhow!(e))?;
+        let pipeline = frnet::train::train_pipeline(&cfg.augment, kind, &model).map_err(|e| anyhow!(e))?;
         println!("{}", toml::to_string_pretty(&cfg)?);
         println!("[resolved.model]\n{}", toml::to_string_pretty(&model)?);
         println!("[resolved.pipeline]\n{}", toml::to_string_pretty(pipeline.config())?);
         return Ok(());
     }
-    let mut trainer = Trainer::new(cfg.clone()).map_err(|e| anyhow!("{origin}: {e}"))?;
+    generate_synthetic([&cfg], quiet).map_err(|e| anyhow!("{origin}: {e}"))?;
+    let out = cfg.output.clone();
+    let mut run = SemiRun::new(cfg).map_err(|e| anyhow!("{origin}: {e}"))?;
     if let Some(dir) = args.resume {
-        let dir = if dir.as_os_str().is_empty() { cfg.output.join("checkpoints").join("last") } else { dir };
-        trainer.resume(&dir).map_err(|e| anyhow!("resuming: {e}"))?;
+        let dir = if dir.as_os_str().is_empty() { out.join("checkpoints").join("last") } else { dir };
+        run.resume(&dir).map_err(|e| anyhow!("resuming: {e}"))?;
     }
-    let bar = progress::bar(cfg.train.steps, "train", quiet);
-    bar.set_position(trainer.step);
-    let mut last_eval = String::new();
-    let mut observer = |e: &Event| match e {
-        Event::Step { step, lr, loss, points_per_s, .. } => {
-            bar.set_position(*step);
-            bar.set_message(format!(
-                "loss {:.3} lr {:.2e} {:.0} pts/s{last_eval}",
-                loss.total, lr, points_per_s
-            ));
-        }
-        Event::Eval { step, miou_sk_api, miou_present, .. } => {
-            last_eval = format!(
-                " | val mIoU {:.1} % (present) {:.1} % (SK-API)",
-                100.0 * miou_present,
-                100.0 * miou_sk_api
-            );
-            bar.println(format!(
-                "step {step}: validation mIoU {:.2} % present classes, {:.2} % SK-API (all classes)",
-                100.0 * miou_present,
-                100.0 * miou_sk_api
-            ));
-        }
-        Event::Checkpoint { kind, path, .. } if *kind == "best" => {
-            bar.println(format!("  best checkpoint → {}", path.display()));
-        }
-        _ => {}
-    };
-    let best = trainer.run(&mut observer).map_err(|e| anyhow!("{e}"))?;
+    let bar = progress::bar(run.cfg.train.steps, "train", quiet);
+    bar.set_position(run.step());
+    let outcome = run.run(&mut observer(&bar)).map_err(|e| anyhow!("{e}"))?;
     bar.finish_and_clear();
-    let out = cfg.output.display();
-    match best {
+    match outcome.best {
         Some(m) => eprintln!(
-            "done: {} steps, best validation mIoU {:.2} % (present classes); run folder {out}",
-            trainer.step,
-            100.0 * m
+            "done: {} steps, best validation mIoU {:.2} % (present classes); run folder {}",
+            outcome.steps,
+            100.0 * m,
+            out.display()
         ),
-        None => eprintln!("done: {} steps; run folder {out}", trainer.step),
+        None => eprintln!("done: {} steps; run folder {}", outcome.steps, out.display()),
     }
     Ok(())
 }

@@ -1,18 +1,22 @@
-//! The typed run file of one cell: frnet's and semi's sections as they are, plus the dataset
-//! (synthetic or real), the extra evaluations and the table.
+//! The typed document of one cell: the run file of `experiments train` (frnet's `TrainConfig`
+//! with semi's `[semi]`, unchanged) plus the grid's own keys, which are split off before the run
+//! file is typed, so the two documents cannot drift apart.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use frnet::data::DatasetKind;
 use frnet::optim::{AdamWConfig, OneCycleConfig};
-use frnet::synth::{Profile, SynthConfig};
-use frnet::train::{AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec};
-use semi::SemiConfig;
+use frnet::train::{AugmentConfig, DatasetSpec, EvalConfig, LoopConfig, LossConfig, ModelSpec};
+use semi::{SemiConfig, SemiRunConfig};
 use serde::{Deserialize, Serialize};
 
 /// The metrics a table can show (fractions in result files, % in tables).
 pub const METRICS: [&str; 6] = ["miou", "miou_sk_api", "macc", "oacc", "miou_2d", "miou_nearest"];
+
+/// The keys a grid file has beyond a run file: these five typed here, and `grid`, `scales`,
+/// `variants`, which the resolver consumes.
+pub const GRID_KEYS: [&str; 8] =
+    ["title", "scale", "seeds", "extra_eval", "table", "grid", "scales", "variants"];
 
 fn default_scale() -> String {
     "cpu".into()
@@ -22,38 +26,64 @@ fn default_seeds() -> Vec<u64> {
     vec![0]
 }
 
-/// One cell's document, typed.
+/// The grid's own typed keys.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RunConfig {
+struct GridKeys {
     #[serde(default)]
-    pub title: String,
-    pub output: PathBuf,
+    title: String,
     #[serde(default = "default_scale")]
-    pub scale: String,
+    scale: String,
     #[serde(default = "default_seeds")]
+    seeds: Vec<u64>,
+    #[serde(default)]
+    extra_eval: BTreeMap<String, EvalConfig>,
+    #[serde(default)]
+    table: TableSpec,
+}
+
+/// One cell's document, typed: the grid's keys and the cell's run file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    pub title: String,
+    pub scale: String,
     pub seeds: Vec<u64>,
-    pub dataset: DatasetSpec,
-    pub model: ModelSpec,
-    #[serde(default)]
-    pub loss: LossConfig,
-    #[serde(default)]
-    pub optimizer: AdamWConfig,
-    #[serde(default)]
-    pub schedule: OneCycleConfig,
-    #[serde(default)]
-    pub augment: AugmentConfig,
-    #[serde(default, rename = "loop")]
-    pub train: LoopConfig,
-    #[serde(default)]
-    pub eval: EvalConfig,
-    #[serde(default)]
-    pub semi: SemiConfig,
     /// Named extra evaluations of the final model, each already merged over `[eval]`.
-    #[serde(default)]
     pub extra_eval: BTreeMap<String, EvalConfig>,
-    #[serde(default)]
     pub table: TableSpec,
+    /// What `experiments train` would read: the cell's run (its `loop.seed` is set per seed).
+    pub run: SemiRunConfig,
+}
+
+impl RunConfig {
+    /// Types a resolved cell document (`grid`, `scales` and `variants` already removed).
+    pub fn from_doc(doc: &toml::Table) -> Result<Self, toml::de::Error> {
+        let (mut own, mut rest) = (toml::Table::new(), doc.clone());
+        for k in GRID_KEYS {
+            if let Some(v) = rest.remove(k) {
+                own.insert(k.to_string(), v);
+            }
+        }
+        let run: SemiRunConfig = toml::Value::Table(rest).try_into()?;
+        let g: GridKeys = toml::Value::Table(own).try_into()?;
+        Ok(Self {
+            title: g.title,
+            scale: g.scale,
+            seeds: g.seeds,
+            extra_eval: g.extra_eval,
+            table: g.table,
+            run,
+        })
+    }
+
+    pub fn output(&self) -> &PathBuf {
+        &self.run.output
+    }
+
+    /// The cell's `[semi]` (default: supervised on all labels).
+    pub fn semi(&self) -> SemiConfig {
+        self.run.semi.clone().unwrap_or_default()
+    }
 }
 
 /// The raw file's keys, every section optional: only to locate a bad key in the file (toml
@@ -81,134 +111,6 @@ pub struct FileKeys {
     grid: Option<toml::Value>,
     scales: Option<toml::Value>,
     variants: Option<toml::Value>,
-}
-
-/// `[dataset]`: a synthetic profile generated on first use, or a real dataset's root.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DatasetSpec {
-    pub synthetic: Option<Profile>,
-    pub scribble: Option<bool>,
-    pub sequences: Option<usize>,
-    pub scans_per_sequence: Option<usize>,
-    pub synth_seed: Option<u64>,
-    pub cache: Option<PathBuf>,
-    pub root: Option<PathBuf>,
-    pub format: Option<DatasetKind>,
-    pub train_sequences: Option<Vec<String>>,
-    pub val_sequences: Option<Vec<String>>,
-    /// 0 or absent: all scans.
-    pub max_train_scans: Option<usize>,
-    pub max_val_scans: Option<usize>,
-    pub max_points: Option<usize>,
-}
-
-/// A synthetic dataset and the cache folder it lives in.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SynthSource {
-    pub cfg: SynthConfig,
-    pub dir: PathBuf,
-}
-
-impl DatasetSpec {
-    /// The synthetic dataset, `None` for real data; errors name the key.
-    pub fn synth(&self) -> Result<Option<SynthSource>, String> {
-        let Some(profile) = self.synthetic else { return Ok(None) };
-        if self.root.is_some() {
-            return Err("dataset.root: not allowed with dataset.synthetic (give one of them)".into());
-        }
-        if self.format.is_some() {
-            return Err(
-                "dataset.format: not allowed with dataset.synthetic (scribble = true selects scribblekitti)"
-                    .into(),
-            );
-        }
-        let cfg = SynthConfig {
-            profile,
-            sequences: self.sequences.unwrap_or(6),
-            scans_per_sequence: self.scans_per_sequence.unwrap_or(40),
-            seed: self.synth_seed.unwrap_or(0),
-            scribble: self.scribble.unwrap_or(false),
-            first_sequence: 0,
-        };
-        cfg.validate().map_err(|e| format!("dataset: {e}"))?;
-        let name = format!(
-            "{}-{}x{}-s{}{}",
-            profile.name(),
-            cfg.sequences,
-            cfg.scans_per_sequence,
-            cfg.seed,
-            if cfg.scribble { "-scribble" } else { "" }
-        );
-        let dir = self.cache.clone().unwrap_or_else(|| PathBuf::from("data/synth")).join(name);
-        Ok(Some(SynthSource { cfg, dir }))
-    }
-
-    /// frnet's `[data]` of this dataset.
-    pub fn data_config(&self) -> Result<DataConfig, String> {
-        let nonzero = |n: Option<usize>| n.filter(|&n| n > 0);
-        let (dataset, root, train, val) = match self.synth()? {
-            Some(s) => {
-                let kind =
-                    if s.cfg.scribble { DatasetKind::ScribbleKitti } else { DatasetKind::SemanticKitti };
-                let all: Vec<String> = s.cfg.sequence_ids().map(|i| format!("{i:02}")).collect();
-                let (train, val) = match all.split_last() {
-                    Some((last, rest)) if !rest.is_empty() => (rest.to_vec(), vec![last.clone()]),
-                    _ => (all.clone(), all.clone()),
-                };
-                (kind, s.dir, Some(train), Some(val))
-            }
-            None => {
-                for (key, set) in [
-                    ("scribble", self.scribble.is_some()),
-                    ("sequences", self.sequences.is_some()),
-                    ("scans_per_sequence", self.scans_per_sequence.is_some()),
-                    ("synth_seed", self.synth_seed.is_some()),
-                    ("cache", self.cache.is_some()),
-                ] {
-                    if set {
-                        return Err(format!(
-                            "dataset.{key}: a synthetic-dataset key, not allowed with dataset.root"
-                        ));
-                    }
-                }
-                let root = self.root.clone().ok_or(
-                    "dataset: needs `synthetic = \"kitti64\"` (or nuscenes32, poss40) or `root` and `format`",
-                )?;
-                let kind = self.format.ok_or(
-                    "dataset.format: required with dataset.root (semantickitti, scribblekitti, semanticposs or nuscenes)",
-                )?;
-                (kind, root, None, None)
-            }
-        };
-        Ok(DataConfig {
-            dataset,
-            root,
-            train_sequences: self.train_sequences.clone().or(train),
-            val_sequences: self.val_sequences.clone().or(val),
-            max_train_scans: nonzero(self.max_train_scans),
-            max_val_scans: nonzero(self.max_val_scans),
-            max_points: self.max_points,
-        })
-    }
-
-    /// `synthetic kitti64 6x40` / `semantickitti /data/kitti`.
-    pub fn summary(&self) -> String {
-        match self.synth() {
-            Ok(Some(s)) => format!(
-                "synthetic {} {}x{}{}",
-                s.cfg.profile,
-                s.cfg.sequences,
-                s.cfg.scans_per_sequence,
-                if s.cfg.scribble { " scribble" } else { "" }
-            ),
-            _ => format!(
-                "{} {}",
-                self.format.map_or("?", |k| k.name()),
-                self.root.as_ref().map_or("?".into(), |r| r.display().to_string())
-            ),
-        }
-    }
 }
 
 /// `[table]`: how summary.md is shaped.

@@ -1,14 +1,13 @@
 //! Running one (cell, seed): the executor trait (the grid logic is tested with a fake one), the
-//! run configuration a cell becomes, and the real executor (synthetic cache + mean teacher).
+//! run file a cell becomes, and the real executor (synthetic cache + semi's run, resumed from
+//! the cell's last checkpoint).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use candle_core::Device;
-use frnet::eval::{evaluate, Predictor};
-use frnet::synth::Profile;
-use frnet::train::{test_interp_for, TrainConfig};
+use frnet::eval::evaluate;
+use frnet::train::Event;
 use indicatif::ProgressBar;
-use semi::{Event, MeanTeacher, SemiRunConfig};
+use semi::{SemiRun, SemiRunConfig};
 
 use super::config::RunConfig;
 use super::plan::Cell;
@@ -49,7 +48,9 @@ impl Progress {
 /// the pending cells run (with the bars not yet drawn).
 pub trait Executor {
     fn validate(&self, cell: &Cell) -> Result<(), String> {
-        semi_run_config(&cell.cfg, 0, PathBuf::new())?.train.validate()
+        let run = semi_run_config(&cell.cfg, 0, PathBuf::new()).resolved()?;
+        run.validate()?;
+        run.semi.unwrap_or_default().validate()
     }
 
     fn prepare(&mut self, _pending: &[CellPlan]) -> Result<(), String> {
@@ -59,117 +60,111 @@ pub trait Executor {
     fn run_cell(&mut self, run: &CellPlan, progress: &Progress) -> Result<CellResult, String>;
 }
 
-/// The run configuration of a cell's seed: frnet's sections, `[data]` from the dataset,
-/// `loop.seed = seed`, `output = dir`. Synthetic profiles other than kitti64 get their sensor's
-/// FOV in the model grid (unless the file sets it) and in the RangeInterpolation grid.
-pub fn semi_run_config(cfg: &RunConfig, seed: u64, dir: PathBuf) -> Result<SemiRunConfig, String> {
-    let data = cfg.dataset.data_config()?;
-    let mut model = cfg.model.clone();
-    let mut augment = cfg.augment.clone();
-    if let Some(p) = cfg.dataset.synthetic.filter(|p| *p != Profile::Kitti64) {
-        let sensor = p.sensor();
-        // RangeInterpolation on the sensor's own beams and fov, at the width of the real
-        // dataset of that sensor (nuScenes 32×1920; POSS 40×1920, our choice as for real POSS).
-        augment.interp_grid.get_or_insert(mixing::GridSpec::new(&sensor, sensor.beams, 1920));
-        let grid = model.overrides.entry("grid").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        let grid = grid.as_table_mut().ok_or("model.overrides.grid: expected a table")?;
-        for (k, v) in [("fov_up_deg", sensor.fov_up_deg), ("fov_down_deg", sensor.fov_down_deg)] {
-            grid.entry(k).or_insert(toml::Value::Float(v as f64));
-        }
-    }
-    let mut train = cfg.train;
-    train.seed = seed;
-    let train = TrainConfig {
-        data,
-        model,
-        loss: cfg.loss,
-        optimizer: cfg.optimizer,
-        schedule: cfg.schedule,
-        augment,
-        train,
-        eval: cfg.eval,
-        output: dir,
-    };
-    Ok(SemiRunConfig { train, semi: cfg.semi.clone() })
+/// The run file of a cell's seed: the cell's run with `loop.seed = seed` and `output = dir`,
+/// exactly what `experiments train` would run.
+pub fn semi_run_config(cfg: &RunConfig, seed: u64, dir: PathBuf) -> SemiRunConfig {
+    let mut run = cfg.run.clone();
+    run.train.seed = seed;
+    run.output = dir;
+    run
 }
 
-/// The real executor: generates missing synthetic datasets, trains with [`MeanTeacher`].
+/// The real executor: generates missing synthetic datasets, trains each cell with [`SemiRun`],
+/// continuing a cell from its `last` checkpoint when one is there.
 pub struct SemiExecutor {
     pub quiet: bool,
 }
 
-impl Executor for SemiExecutor {
-    fn validate(&self, cell: &Cell) -> Result<(), String> {
-        let cfg = semi_run_config(&cell.cfg, 0, PathBuf::new())?;
-        cfg.train.validate()?;
-        cfg.semi.validate()
-    }
-
-    fn prepare(&mut self, pending: &[CellPlan]) -> Result<(), String> {
-        let mut done: Vec<PathBuf> = Vec::new();
-        for run in pending {
-            if let Some(s) = run.cell.cfg.dataset.synth()? {
-                if !done.contains(&s.dir) {
-                    crate::cmd::synth::generate(&s.cfg, &s.dir, false, self.quiet)
-                        .map_err(|e| format!("{e:#}"))?;
-                    done.push(s.dir);
-                }
+/// Generates every synthetic dataset of `runs` that is not on disk yet.
+pub fn generate_synthetic<'a>(
+    runs: impl IntoIterator<Item = &'a SemiRunConfig>,
+    quiet: bool,
+) -> Result<(), String> {
+    let mut done: Vec<PathBuf> = Vec::new();
+    for run in runs {
+        if let Some(s) = run.dataset.synth()? {
+            if !done.contains(&s.dir) {
+                crate::cmd::synth::generate(&s.cfg, &s.dir, false, quiet).map_err(|e| format!("{e:#}"))?;
+                done.push(s.dir);
             }
         }
-        Ok(())
+    }
+    Ok(())
+}
+
+/// Resumes `run` from `dir/checkpoints/last` when a checkpoint is there; a run folder written
+/// by another configuration is an error, not overwritten. Returns the step resumed at.
+pub fn resume_if_started(run: &mut SemiRun, dir: &Path) -> Result<Option<u64>, String> {
+    let last = dir.join("checkpoints").join("last");
+    if !last.join(frnet::checkpoint::META_FILE).is_file() {
+        return Ok(None);
+    }
+    let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+    if saved != run.train_loop.config_text() {
+        return Err(format!(
+            "{}: holds a run of another configuration (config.toml differs); remove the folder to start it again",
+            dir.display()
+        ));
+    }
+    run.resume(&last).map_err(|e| e.to_string())?;
+    Ok(Some(run.step()))
+}
+
+/// The progress message of an event.
+fn show(progress: &Progress, e: &Event) {
+    match e {
+        Event::Step { step, loss, semi, .. } => {
+            let teacher = match semi {
+                Some(s) => format!(
+                    ", teacher confidence {:.2}, {:.1} % kept",
+                    s.teacher_confidence,
+                    100.0 * s.pseudo_kept
+                ),
+                None => String::new(),
+            };
+            progress.step(*step, format!("loss {:.3}{teacher}", loss.total));
+        }
+        Event::Eval { step, model, scores, .. } => {
+            progress.println(format!(
+                "  step {step}: {model} validation mIoU {:.2} %",
+                100.0 * scores.miou_present
+            ));
+        }
+        _ => {}
+    }
+}
+
+impl Executor for SemiExecutor {
+    fn prepare(&mut self, pending: &[CellPlan]) -> Result<(), String> {
+        let runs: Vec<SemiRunConfig> = pending.iter().map(|r| r.cell.cfg.run.clone()).collect();
+        generate_synthetic(&runs, self.quiet)
     }
 
     fn run_cell(&mut self, run: &CellPlan, progress: &Progress) -> Result<CellResult, String> {
-        let cfg = semi_run_config(&run.cell.cfg, run.seed, run.dir.to_path_buf())?;
-        let kind = cfg.train.data.dataset;
-        let augment = cfg.train.augment.clone();
-        let range_interp = augment.range_interp;
-        progress.start(cfg.train.train.steps);
-        let mut mt = MeanTeacher::new(cfg).map_err(|e| e.to_string())?;
-        let mut curve = Curve::default();
-        let outcome = mt
-            .run(&mut |e: &Event| match e {
-                Event::Step { step, loss, pseudo_kept, teacher_confidence, .. } => {
-                    if loss.is_finite() {
-                        curve.loss.push((*step, *loss));
-                    }
-                    let teacher = if *teacher_confidence > 0.0 {
-                        format!(
-                            ", teacher confidence {teacher_confidence:.2}, {:.1} % kept",
-                            100.0 * pseudo_kept
-                        )
-                    } else {
-                        String::new()
-                    };
-                    progress.step(*step, format!("loss {loss:.3}{teacher}"));
-                }
-                Event::Eval { step, miou, .. } => {
-                    if miou.is_finite() {
-                        curve.val.push((*step, *miou));
-                    }
-                    progress.println(format!("  step {step}: validation mIoU {:.2} %", 100.0 * miou));
-                }
-                _ => {}
-            })
-            .map_err(|e| e.to_string())?;
-        let map = kind.label_map();
-        let names = map.class_names();
-        let report = outcome.report.report(&names);
-        let per_class = OrderedMap(report.classes.iter().map(|c| (c.name.clone(), c.iou)).collect());
+        let cfg = semi_run_config(&run.cell.cfg, run.seed, run.dir.to_path_buf());
+        progress.start(cfg.train.steps);
+        let mut sr = SemiRun::new(cfg).map_err(|e| e.to_string())?;
+        if let Some(step) = resume_if_started(&mut sr, run.dir)? {
+            progress.println(format!("  {} seed {}: resuming at step {step}", run.cell.name, run.seed));
+        }
+        let outcome = sr.run(&mut |e: &Event| show(progress, e)).map_err(|e| e.to_string())?;
+        let report = outcome.report().ok_or("the run has no validation split to score")?;
+        let names_owned = sr.train_loop.eval_spec().classes;
+        let names: Vec<&str> = names_owned.iter().map(String::as_str).collect();
+        let r = report.report(&names);
+        let per_class = OrderedMap(r.classes.iter().map(|c| (c.name.clone(), c.iou)).collect());
         let mut extra = Vec::new();
+        let val = sr.train_loop.val_set().ok_or("the run has no validation split")?;
         for (name, eval) in &run.cell.cfg.extra_eval {
-            let (model, mcfg) = mt.eval_model();
-            let interp = range_interp.then(|| test_interp_for(&augment, kind, mcfg.ignore_index));
-            // Evaluation runs on the CPU, as `experiments eval` does.
-            let p = Predictor { model, eval: *eval, interp, device: Device::Cpu };
-            let r = evaluate(&p, mt.val_set(), |_| {}).map_err(|e| format!("extra_eval.{name}: {e}"))?;
+            let p = sr.train_loop.predictor(sr.eval_model(), *eval);
+            let r = evaluate(&p, val, |_| {}).map_err(|e| format!("extra_eval.{name}: {e}"))?;
             extra.push((name.clone(), Metrics::of(&r, &names)));
         }
         Ok(CellResult {
-            metrics: Metrics::of(&outcome.report, &names),
+            metrics: Metrics::of(report, &names),
             per_class,
             extra: OrderedMap(extra),
-            curve,
+            curve: Curve::from_events(&run.dir.join("events.jsonl"))?,
             steps: outcome.steps,
         })
     }

@@ -50,7 +50,7 @@ pub struct Plan {
 
 impl Plan {
     pub fn output(&self) -> &Path {
-        &self.cells[0].cfg.output
+        self.cells[0].cfg.output()
     }
 
     pub fn table(&self) -> &TableSpec {
@@ -194,7 +194,7 @@ pub fn resolve(src: &str, origin: &str, sets: &[String], out: Option<&Path>) -> 
         if c.cfg.seeds.is_empty() {
             return Err(format!("{origin}: seeds: at least one seed is needed"));
         }
-        c.cfg.dataset.data_config().map_err(|e| format!("{origin}: {e}"))?;
+        c.cfg.run.dataset.data_config().map_err(|e| format!("{origin}: {e}"))?;
     }
     plan.table().validate(&plan.axis_keys()).map_err(|e| format!("{origin}: {e}"))?;
     Ok(plan)
@@ -331,7 +331,7 @@ fn unknown_field(msg: &str) -> Option<&str> {
 /// The document typed; an error names where the bad key came from (an override, or a line of
 /// the file).
 fn typed(src: &str, origin: &str, doc: &Table, overrides: &[Override]) -> Result<RunConfig, String> {
-    let de = |d: &Table| Value::Table(d.clone()).try_into::<RunConfig>();
+    let de = RunConfig::from_doc;
     let err = match de(doc) {
         Ok(cfg) => return Ok(cfg),
         Err(e) => e,

@@ -102,6 +102,39 @@ pub struct Curve {
     pub val: Vec<(u64, f64)>,
 }
 
+impl Curve {
+    /// The loss of every logged step and the evaluated model's validation mIoU (present
+    /// classes), read back from a run's `events.jsonl`, so a resumed cell has its whole curve.
+    pub fn from_events(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut curve = Curve::default();
+        let mut evaluated: Option<String> = None;
+        for line in text.lines() {
+            let e: serde_json::Value =
+                serde_json::from_str(line).map_err(|e| format!("{}: bad line ({e})", path.display()))?;
+            let step = e["step"].as_u64().unwrap_or(0);
+            match e["type"].as_str() {
+                Some("start") => {
+                    let teacher = e["kind"] == "mean_teacher";
+                    evaluated = Some(if teacher { "teacher" } else { "student" }.to_string());
+                }
+                Some("step") => {
+                    if let Some(l) = e["loss"]["total"].as_f64().filter(|l| l.is_finite()) {
+                        curve.loss.push((step, l));
+                    }
+                }
+                Some("eval") if evaluated.as_deref() == e["model"].as_str() => {
+                    if let Some(m) = e["miou_present"].as_f64().filter(|m| m.is_finite()) {
+                        curve.val.push((step, m));
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(curve)
+    }
+}
+
 /// What an executor hands back for one (cell, seed).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CellResult {

@@ -15,11 +15,21 @@ use super::results::{finished, result_path, unix_now, write_jsonl, write_result,
 use super::summary::{note, CellInfo, Summary};
 use crate::progress;
 
+/// A (cell, seed) that failed; its error is also in the run folder's `error.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    pub cell: String,
+    pub seed: u64,
+    pub error: String,
+}
+
 /// What a grid run did.
 #[derive(Debug)]
 pub struct RunOutcome {
     pub ran: usize,
     pub skipped: usize,
+    /// The (cell, seed)s that failed; the others ran to the end.
+    pub failed: Vec<Failure>,
     /// The Markdown table.
     pub table: String,
     /// results.jsonl, summary.md, summary.csv and the plots.
@@ -49,6 +59,7 @@ pub fn dry_run(plan: &Plan) -> String {
     let mut text = String::new();
     for c in &plan.cells {
         let cfg = &c.cfg;
+        let semi = cfg.semi();
         let done = cfg
             .seeds
             .iter()
@@ -65,11 +76,11 @@ pub fn dry_run(plan: &Plan) -> String {
             c.index,
             c.name,
             seeds.join(","),
-            cfg.model.preset,
-            cfg.semi.mixer.name(),
-            cfg.semi.fraction,
-            cfg.train.steps,
-            cfg.dataset.summary()
+            cfg.run.model.preset,
+            semi.mixer.name(),
+            semi.fraction,
+            cfg.run.train.steps,
+            cfg.run.dataset.summary()
         ));
     }
     text
@@ -103,7 +114,7 @@ fn write_grid_toml(plan: &Plan) -> Result<(), String> {
             config: &c.doc,
         })
         .collect();
-    let file = GridFile { title: &first.title, output: &first.output, scale: &first.scale, cells };
+    let file = GridFile { title: &first.title, output: first.output(), scale: &first.scale, cells };
     let text = toml::to_string(&file).map_err(|e| format!("grid.toml: {e}"))?;
     atomic_write(&plan.output().join("grid.toml"), text.as_bytes()).map_err(|e| e.to_string())
 }
@@ -131,7 +142,7 @@ fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
     }
     let jsonl = write_jsonl(out, &records)?;
     let first = &plan.cells[0].cfg;
-    let steps: Vec<u64> = plan.cells.iter().map(|c| c.cfg.train.steps).collect();
+    let steps: Vec<u64> = plan.cells.iter().map(|c| c.cfg.run.train.steps).collect();
     let summary = Summary {
         title: first.title.clone(),
         table: first.table.clone(),
@@ -188,12 +199,26 @@ pub fn run_grid(
         multi.add(progress::bar(0, "steps", quiet))
     };
     let prog = Progress { bar: step_bar };
+    let mut failed = Vec::new();
     for run in &pending {
         cells_bar.set_message(format!("{} seed {}", run.cell.name, run.seed));
         let start = Instant::now();
-        let result = exec
-            .run_cell(run, &prog)
-            .map_err(|e| format!("cell {} seed {}: {e}", run.cell.name, run.seed))?;
+        let error_file = run.dir.join("error.txt");
+        let result = match exec.run_cell(run, &prog) {
+            Ok(r) => r,
+            Err(error) => {
+                // Recorded beside the run, the others go on; a rerun tries the cell again.
+                let _ = std::fs::create_dir_all(run.dir);
+                atomic_write(&error_file, format!("{error}\n").as_bytes()).map_err(|e| e.to_string())?;
+                prog.println(format!("cell {} seed {} failed: {error}", run.cell.name, run.seed));
+                failed.push(Failure { cell: run.cell.name.clone(), seed: run.seed, error });
+                cells_bar.inc(1);
+                continue;
+            }
+        };
+        if error_file.exists() {
+            let _ = std::fs::remove_file(&error_file);
+        }
         let rec = ResultRecord {
             cell: run.cell.name.clone(),
             index: run.cell.index,
@@ -215,7 +240,7 @@ pub fn run_grid(
     prog.bar.finish_and_clear();
     cells_bar.finish_and_clear();
     let (table, files) = refresh(plan)?;
-    Ok(RunOutcome { ran: pending.len(), skipped, table, files })
+    Ok(RunOutcome { ran: pending.len() - failed.len(), skipped, failed, table, files })
 }
 
 /// `experiments report DIR`: the summary again from `DIR/results.jsonl` alone.

@@ -73,7 +73,7 @@ impl Executor for Fake {
             per_class: OrderedMap(vec![("car".into(), Some(m)), ("road".into(), None)]),
             extra: OrderedMap(vec![("knn".into(), metrics)]),
             curve: Default::default(),
-            steps: run.cell.cfg.train.steps,
+            steps: run.cell.cfg.run.train.steps,
         })
     }
 }
@@ -91,10 +91,10 @@ fn expands_in_file_order() {
         ]
     );
     let c: &Cell = &p.cells[2];
-    assert_eq!(c.cfg.semi.mixer, semi::MixerKind::LaserMix);
-    assert_eq!(c.cfg.semi.fraction, 0.01);
-    assert_eq!(c.cfg.semi.threshold, 0.8);
-    assert_eq!(c.cfg.train.steps, 3);
+    assert_eq!(c.cfg.semi().mixer, semi::MixerKind::LaserMix);
+    assert_eq!(c.cfg.semi().fraction, 0.01);
+    assert_eq!(c.cfg.semi().threshold, 0.8);
+    assert_eq!(c.cfg.run.train.steps, 3);
     // Axis order follows the file, not the key order.
     let src = BASE.replace(
         "semi.mixer = [\"none\", \"laser_mix\"]\nsemi.fraction = [0.01, 0.1]",
@@ -142,11 +142,11 @@ fn names_are_stable_and_sanitised() {
 fn set_overrides() {
     let p = plan(BASE, &["loop.steps=5", "seeds=[0,1]", "scale=smoke", "title=a b"]).unwrap();
     let c = &p.cells[0].cfg;
-    assert_eq!((c.train.steps, c.seeds.clone(), c.title.as_str()), (5, vec![0, 1], "a b"));
-    assert_eq!(c.dataset.max_points, Some(2000), "the smoke scale applied");
+    assert_eq!((c.run.train.steps, c.seeds.clone(), c.title.as_str()), (5, vec![0, 1], "a b"));
+    assert_eq!(c.run.dataset.max_points, Some(2000), "the smoke scale applied");
     let p = plan(BASE, &["semi.mixer=polar_mix", "table.rows=[]"]).unwrap();
     assert_eq!(names(&p), ["fraction=0.01", "fraction=0.1"]);
-    assert!(p.cells.iter().all(|c| c.cfg.semi.mixer == semi::MixerKind::PolarMix));
+    assert!(p.cells.iter().all(|c| c.cfg.semi().mixer == semi::MixerKind::PolarMix));
     let p = plan(BASE, &["grid.semi.mixer=['polar_mix']"]).unwrap();
     assert_eq!(names(&p)[0], "mixer=polar_mix,fraction=0.01");
 }
@@ -154,10 +154,10 @@ fn set_overrides() {
 #[test]
 fn scales() {
     let p = plan(BASE, &["scale=smoke"]).unwrap();
-    assert_eq!(p.cells[0].cfg.train.steps, 2);
+    assert_eq!(p.cells[0].cfg.run.train.steps, 2);
     let p = plan(&format!("scale = \"smoke\"\n{BASE}"), &[]).unwrap();
-    assert_eq!(p.cells[0].cfg.dataset.max_points, Some(2000));
-    assert_eq!(plan(BASE, &["scale=cpu"]).unwrap().cells[0].cfg.train.steps, 3);
+    assert_eq!(p.cells[0].cfg.run.dataset.max_points, Some(2000));
+    assert_eq!(plan(BASE, &["scale=cpu"]).unwrap().cells[0].cfg.run.train.steps, 3);
     let e = plan(BASE, &["scale=paper"]).unwrap_err();
     assert!(e.contains("unknown scale 'paper'") && e.contains("smoke"), "{e}");
     let e = plan(&BASE.replace("loop.steps = 2", "loop.stepz = 2"), &["scale=smoke"]).unwrap_err();
@@ -299,16 +299,17 @@ fn summary_table_csv_and_report() {
 fn semi_run_config_of_a_cell() {
     let p = plan(BASE, &["dataset.synthetic=nuscenes32", "dataset.scribble=true", "seeds=[3]"]).unwrap();
     let dir = std::path::PathBuf::from("x/cells/a/seed-3");
-    let cfg = super::exec::semi_run_config(&p.cells[0].cfg, 3, dir.clone()).unwrap();
-    assert_eq!(cfg.train.train.seed, 3);
-    assert_eq!(cfg.train.output, dir);
-    assert_eq!(cfg.train.data.dataset, frnet::data::DatasetKind::ScribbleKitti);
-    assert_eq!(cfg.train.data.root, Path::new("unused-cache/nuscenes32-6x40-s0-scribble"));
-    assert_eq!(cfg.train.data.train_sequences.as_deref().unwrap().len(), 5);
-    assert_eq!(cfg.train.data.val_sequences, Some(vec!["05".to_string()]));
-    let grid = cfg.train.model.overrides["grid"].as_table().unwrap();
+    let cfg = super::exec::semi_run_config(&p.cells[0].cfg, 3, dir.clone()).resolved().unwrap();
+    assert_eq!(cfg.train.seed, 3);
+    assert_eq!(cfg.output, dir);
+    let data = cfg.dataset.data_config().unwrap();
+    assert_eq!(data.dataset, frnet::data::DatasetKind::ScribbleKitti);
+    assert_eq!(data.root, Path::new("unused-cache/nuscenes32-6x40-s0-scribble"));
+    assert_eq!(data.train_sequences.as_deref().unwrap().len(), 5);
+    assert_eq!(data.val_sequences, Some(vec!["05".to_string()]));
+    let grid = cfg.model.overrides["grid"].as_table().unwrap();
     assert_eq!(grid["fov_up_deg"].as_float(), Some(10.0));
-    assert!(cfg.train.validate().is_ok());
+    assert!(cfg.validate().is_ok());
     let e = plan(BASE, &["dataset.root=/data", "dataset.format=semantickitti"]).unwrap_err();
     assert!(e.contains("dataset.root: not allowed with dataset.synthetic"), "{e}");
 }
@@ -353,11 +354,13 @@ fn variants_are_an_axis_in_file_order_applying_their_keys_together() {
             "row=tta,mixer=laser_mix"
         ]
     );
-    let model = |c: &Cell| c.cfg.model.build(frnet::data::DatasetKind::SemanticKitti).unwrap();
+    let model = |c: &Cell| c.cfg.run.model.build(frnet::data::DatasetKind::SemanticKitti).unwrap();
     let (plain, full, tta) = (&p.cells[0], &p.cells[2], &p.cells[5]);
     assert!(!model(plain).fusion_head && !model(plain).frustum_supervision);
-    assert!(model(full).fusion_head && model(full).frustum_supervision && !full.cfg.eval.tta);
-    assert!(tta.cfg.eval.tta && !tta.cfg.augment.range_interp && tta.cfg.augment.mixer == "laser_mix");
+    assert!(model(full).fusion_head && model(full).frustum_supervision && !full.cfg.run.eval.tta);
+    assert!(
+        tta.cfg.run.eval.tta && !tta.cfg.run.augment.range_interp && tta.cfg.run.augment.mixer == "laser_mix"
+    );
     assert_eq!(plain.axes[0], ("variants.row".to_string(), toml::Value::String("plain".into())));
 
     // A bad key inside a variant names the variant and its line.
@@ -367,4 +370,89 @@ fn variants_are_an_axis_in_file_order_applying_their_keys_together() {
     // A variant must be a table.
     let e = plan(&VARIANTS.replace("[variants.row.full]\n", "[variants.row]\nfull = 3\n"), &[]).unwrap_err();
     assert!(e.contains("variants.row: expected tables"), "{e}");
+}
+
+/// A grid file is a run file plus the grid's own keys: every key of `experiments train`'s file
+/// is accepted in a grid, each grid key is refused in a run file, and a grid without axes has
+/// one cell whose run is exactly the run file's.
+#[test]
+fn a_grid_accepts_the_run_file_keys_plus_its_own() {
+    let run = r#"output = "out"
+[dataset]
+synthetic = "kitti64"
+cache = "c"
+[model]
+preset = "frnet-tiny"
+[loss]
+lovasz = 1.0
+[optimizer]
+lr = 0.002
+[schedule]
+max_lr = 0.02
+[augment]
+mixer = "laser_mix"
+[loop]
+steps = 3
+[eval]
+tta = true
+[semi]
+mixer = "laser_mix"
+fraction = 0.5
+"#;
+    let as_run = semi::SemiRunConfig::from_toml(run, "run.toml").unwrap();
+    let p = plan(run, &[]).unwrap();
+    assert_eq!(p.cells.len(), 1);
+    assert_eq!(p.cells[0].cfg.run, as_run, "the cell's run is the run file");
+    let sections: Vec<String> = run.parse::<toml::Table>().unwrap().keys().cloned().collect();
+    assert_eq!(sections.len(), 10, "every section of a run file is in the test: {sections:?}");
+    for (key, text) in [
+        ("title", "title = \"t\"\n"),
+        ("scale", "scale = \"cpu\"\n"),
+        ("seeds", "seeds = [0, 1]\n"),
+        ("extra_eval", "[extra_eval.knn]\ntta = true\n"),
+        ("table", "[table]\nmetric = \"miou\"\n"),
+        ("grid", "[grid]\nloop.steps = [1, 2]\n"),
+        ("scales", "[scales.smoke]\nloop.steps = 1\n"),
+        ("variants", "[variants.row.a]\nloop.steps = 1\n"),
+    ] {
+        assert!(super::config::GRID_KEYS.contains(&key));
+        // Top-level keys before the first table, tables after the run file's.
+        let doc = if text.starts_with('[') { format!("{run}{text}") } else { format!("{text}{run}") };
+        plan(&doc, &[]).unwrap_or_else(|e| panic!("{key}: a grid key refused by the grid: {e}"));
+        let e = semi::SemiRunConfig::from_toml(&doc, "run.toml").unwrap_err();
+        assert!(e.contains(key) && e.contains("unknown field"), "{key}: {e}");
+    }
+}
+
+/// An executor that fails on one cell.
+struct FailsOn(usize, Fake);
+
+impl Executor for FailsOn {
+    fn run_cell(&mut self, run: &CellPlan, p: &Progress) -> Result<CellResult, String> {
+        if run.cell.index == self.0 {
+            return Err("out of memory (test)".into());
+        }
+        self.1.run_cell(run, p)
+    }
+}
+
+#[test]
+fn a_failed_cell_is_recorded_and_the_others_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let p = plan_out(BASE, &[], &out);
+    let mut exec = FailsOn(1, Fake::default());
+    let r = run_grid(&p, &mut exec, None, true).unwrap();
+    assert_eq!(exec.1.ran.len(), 3, "the cells after the failure still ran");
+    assert_eq!(r.failed.len(), 1);
+    assert_eq!((r.failed[0].cell.as_str(), r.failed[0].seed), ("mixer=none,fraction=0.1", 0));
+    assert_eq!(r.ran, 3);
+    let err = out.join("cells/mixer=none,fraction=0.1/seed-0/error.txt");
+    assert_eq!(std::fs::read_to_string(&err).unwrap(), "out of memory (test)\n");
+    assert_eq!(read_jsonl(&out.join("results.jsonl")).unwrap().len(), 3);
+    // A rerun retries only the failed cell, and its error file goes once it succeeds.
+    let mut fake = Fake::default();
+    let again = run_grid(&p, &mut fake, None, true).unwrap();
+    assert_eq!((fake.ran.len(), again.failed.len()), (1, 0));
+    assert!(!err.exists());
 }

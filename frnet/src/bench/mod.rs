@@ -11,8 +11,8 @@ pub mod stack;
 
 use std::time::{Duration, Instant};
 
-use candle_core::{DType, Device, Result, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::{Device, Result, Tensor};
+use candle_nn::VarMap;
 use mixing::Scan;
 use serde::Serialize;
 
@@ -20,7 +20,7 @@ use crate::batch::Batch;
 use crate::data::LabelMap;
 use crate::kernels::profile::{Kernel, KernelTimes};
 use crate::model::flops::forward_macs_batch;
-use crate::model::{inference_model, init, Frnet, ModelConfig};
+use crate::model::{inference_model, Frnet, ModelConfig};
 use crate::optim::{AdamW, AdamWConfig};
 use crate::synth::{Profile, SynthConfig, SynthError, SynthSequence};
 use crate::train::{frnet_loss, LossConfig};
@@ -28,13 +28,10 @@ use crate::train::{frnet_loss, LossConfig};
 /// FLOPs of a training step per forward FLOP (forward + input gradients + weight gradients).
 pub const TRAIN_FLOP_FACTOR: f64 = 3.0;
 
-/// Builds `cfg` on `device` with [`init::initialise`]'s seeded weights.
+/// Builds `cfg` on `device` with [`init::initialise`]'s seeded weights
+/// ([`crate::model::build_model`]).
 pub fn build_model(cfg: &ModelConfig, seed: u64, device: &Device) -> Result<(VarMap, Frnet)> {
-    let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-    let model = Frnet::new(vb, cfg)?;
-    init::initialise(&varmap, seed)?;
-    Ok((varmap, model))
+    crate::model::build_model(cfg, Some(seed), device)
 }
 
 /// The process's peak resident memory so far in MiB (`VmHWM` of `/proc/self/status`); `None`

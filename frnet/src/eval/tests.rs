@@ -95,6 +95,7 @@ fn reloaded_checkpoint_predicts_bit_identically() {
         best_metric: None,
         metric_name: "miou_present".into(),
         extra: serde_json::Value::Null,
+        ..Default::default()
     };
     save_checkpoint(&dir, &vm, &cfg, None, &meta).unwrap();
     let loaded = load_model(&dir, &Device::Cpu).unwrap();

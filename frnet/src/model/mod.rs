@@ -230,6 +230,18 @@ impl Frnet {
     }
 }
 
+/// The one model constructor: `cfg`'s variables in a fresh [`VarMap`], filled with
+/// [`init::initialise`]'s weights for `seed` (or left as built with `None`, for a checkpoint or
+/// a copy to fill).
+pub fn build_model(cfg: &ModelConfig, seed: Option<u64>, device: &Device) -> Result<(VarMap, Frnet)> {
+    let varmap = VarMap::new();
+    let model = Frnet::new(VarBuilder::from_varmap(&varmap, DType::F32, device), cfg)?;
+    if let Some(seed) = seed {
+        init::initialise(&varmap, seed)?;
+    }
+    Ok((varmap, model))
+}
+
 /// A second [`Frnet`] over the same storage as `varmap`'s variables for inference: parameters are
 /// detached, so no op records its inputs and every activation is freed as soon as the next layer
 /// has read it (candle has no `no_grad` mode; over the variables themselves an evaluation

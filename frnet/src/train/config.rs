@@ -1,16 +1,19 @@
-//! The training configuration (TOML): data, model, loss, optimiser, schedule, augmentation and
-//! output, nested as burn's configs are and saved beside the run before training starts.
+//! The run file (TOML): one document for every training run, supervised or semi-supervised,
+//! alone (`experiments train FILE`) or as a grid's cell (`experiments run FILE`). Its sections
+//! are nested as burn's configs are; the resolved document is saved beside the run before
+//! training starts.
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::DatasetSpec;
 use crate::data::DatasetKind;
 use crate::loss::CeReduction;
 use crate::model::ModelConfig;
 use crate::optim::{AdamWConfig, OneCycleConfig};
 
-/// Where the scans come from.
+/// Where the scans come from: `[dataset]` resolved ([`DatasetSpec::data_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
@@ -130,6 +133,8 @@ pub struct LoopConfig {
     pub val_every: u64,
     /// Write the `last` checkpoint every this many steps; 0 = only at validation and the end.
     pub checkpoint_every: u64,
+    /// Also keep a `step-NNNNNN` checkpoint every this many steps; 0 = none.
+    pub keep_every: u64,
     /// Clip the global gradient norm; the authors do not.
     pub grad_clip: Option<f64>,
     /// Log a step event every this many steps.
@@ -144,6 +149,7 @@ impl Default for LoopConfig {
             seed: 0,
             val_every: 0,
             checkpoint_every: 0,
+            keep_every: 0,
             grad_clip: None,
             log_every: 10,
         }
@@ -162,11 +168,20 @@ pub struct EvalConfig {
     pub seed: u64,
 }
 
-/// A whole training run: `experiments train CONFIG.toml`.
+/// The extension slot of a run file for crates above frnet: `semi` puts its `[semi]` table
+/// here (`TrainConfig<semi::SemiConfig>`); frnet alone accepts none.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoSemi {}
+
+/// A whole run: `experiments train FILE.toml`, and every cell of a grid (a grid file is this
+/// document plus the grid's own keys).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TrainConfig {
-    pub data: DataConfig,
+pub struct TrainConfig<S = NoSemi> {
+    /// Run directory: `config.toml`, `events.jsonl`, `checkpoints/{last,best}`.
+    pub output: PathBuf,
+    pub dataset: DatasetSpec,
     pub model: ModelSpec,
     #[serde(default)]
     pub loss: LossConfig,
@@ -180,8 +195,9 @@ pub struct TrainConfig {
     pub train: LoopConfig,
     #[serde(default)]
     pub eval: EvalConfig,
-    /// Run directory: `config.toml`, `events.jsonl`, `checkpoints/{last,best}`.
-    pub output: PathBuf,
+    /// `[semi]`: the mean-teacher settings (absent: supervised).
+    #[serde(default = "Option::default", skip_serializing_if = "Option::is_none")]
+    pub semi: Option<S>,
 }
 
 impl ModelSpec {
@@ -218,17 +234,70 @@ fn merge_overrides(base: &mut toml::Table, over: &toml::Table, path: &str) -> Re
     Ok(())
 }
 
-impl TrainConfig {
+/// `FILE: line L: message` for a TOML error with a position.
+pub fn toml_error(origin: &str, src: &str, e: &toml::de::Error) -> String {
+    match e.span() {
+        Some(span) => {
+            let line = src[..span.start.min(src.len())].matches('\n').count() + 1;
+            format!("{origin}: line {line}: {}", e.message().trim())
+        }
+        None => format!("{origin}: {}", e.message().trim()),
+    }
+}
+
+impl<S: serde::de::DeserializeOwned> TrainConfig<S> {
     /// Parses and validates a TOML text; `origin` names the file in messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let cfg: TrainConfig =
-            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
+        let cfg: Self = toml::from_str(text).map_err(|e| toml_error(origin, text, &e))?;
         cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
         Ok(cfg)
     }
+}
+
+impl<S> TrainConfig<S> {
+    /// The dataset kind of `[dataset]`.
+    pub fn kind(&self) -> Result<DatasetKind, String> {
+        self.dataset.kind()
+    }
+
+    /// The document with the sensor of a synthetic non-KITTI profile filled in (unless the file
+    /// sets them): its fov in the model grid, and RangeInterpolation on its own beams and fov
+    /// at the width of the real dataset of that sensor (nuScenes 32×1920; POSS 40×1920, our
+    /// choice as for real POSS). Synthetic data is written in the KITTI layout, so without this
+    /// the dataset kind's sensor would be used.
+    pub fn resolved(mut self) -> Result<Self, String> {
+        if let Some(p) = self.dataset.synthetic.filter(|p| *p != crate::synth::Profile::Kitti64) {
+            let sensor = p.sensor();
+            self.augment.interp_grid.get_or_insert(mixing::GridSpec::new(&sensor, sensor.beams, 1920));
+            let grid =
+                self.model.overrides.entry("grid").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let grid = grid.as_table_mut().ok_or("model.overrides.grid: expected a table")?;
+            for (k, v) in [("fov_up_deg", sensor.fov_up_deg), ("fov_down_deg", sensor.fov_down_deg)] {
+                grid.entry(k).or_insert(toml::Value::Float(v as f64));
+            }
+        }
+        Ok(self)
+    }
+
+    /// The same run without its extension section (what frnet's supervised step reads).
+    pub fn core(&self) -> TrainConfig {
+        TrainConfig {
+            output: self.output.clone(),
+            dataset: self.dataset.clone(),
+            model: self.model.clone(),
+            loss: self.loss,
+            optimizer: self.optimizer,
+            schedule: self.schedule,
+            augment: self.augment.clone(),
+            train: self.train,
+            eval: self.eval,
+            semi: None,
+        }
+    }
 
     pub fn validate(&self) -> Result<(), String> {
-        self.model.build(self.data.dataset)?;
+        self.dataset.data_config()?;
+        self.model.build(self.kind()?)?;
         self.optimizer.validate().map_err(|e| format!("[optimizer] {e}"))?;
         self.schedule.validate().map_err(|e| format!("[schedule] {e}"))?;
         self.eval.knn.validate().map_err(|e| format!("[eval.knn] {e}"))?;
@@ -237,9 +306,6 @@ impl TrainConfig {
                 "augment.mixer: unknown mixer '{}' (expected frustum_mix, laser_mix, polar_mix or none)",
                 self.augment.mixer
             ));
-        }
-        if self.data.max_points == Some(0) {
-            return Err("data.max_points: must be at least 1".into());
         }
         if self.train.steps == 0 {
             return Err("loop.steps: must be at least 1".into());

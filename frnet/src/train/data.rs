@@ -8,7 +8,9 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{AugmentConfig, DataConfig};
+use rayon::prelude::*;
+
+use super::{AugmentConfig, DataConfig, LoopConfig, TrainError};
 use crate::data::{DataError, DatasetKind, ScanRef, Split};
 use crate::model::ModelConfig;
 
@@ -83,6 +85,48 @@ pub fn sample_index(seed: u64, k: u64, len: usize) -> usize {
     let mut order: Vec<usize> = (0..len).collect();
     order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch));
     order[(k % len as u64) as usize]
+}
+
+/// The ChaCha stream (xor-ed into `loop.seed`) of the labeled scans' point subsampling, shared
+/// by the supervised and the mean-teacher step so that both draw the same points.
+pub const LABELED_SUBSAMPLE: u64 = 0x005e_ed0f_9017;
+
+/// Keeps `max` random points of `scan` (sorted, so the scan order stays), drawn from stream
+/// `(seed, k)`.
+pub fn subsample(scan: Scan, max: Option<usize>, seed: u64, k: u64) -> Scan {
+    match max.filter(|&m| m < scan.len()) {
+        Some(max) => {
+            let mut rng = mixing::sample_rng(seed, k);
+            let mut keep = rand::seq::index::sample(&mut rng, scan.len(), max).into_vec();
+            keep.sort_unstable();
+            scan.select(&keep)
+        }
+        None => scan,
+    }
+}
+
+/// The `loop.batch_size` labeled scans of `step` from `set` (also the mixers' source), each
+/// subsampled to `max_points` and run through `pipeline` with its own stream, on all cores.
+pub fn labeled_scans(
+    set: &ScanSet,
+    pipeline: &Pipeline,
+    lp: &LoopConfig,
+    max_points: Option<usize>,
+    step: u64,
+) -> Result<Vec<Scan>, TrainError> {
+    let (b, seed) = (lp.batch_size as u64, lp.seed);
+    (0..b)
+        .into_par_iter()
+        .map(|j| {
+            let k = step * b + j;
+            let scan = set.load_scan(sample_index(seed, k, set.len()))?;
+            let scan = subsample(scan, max_points, seed ^ LABELED_SUBSAMPLE, k);
+            let (_, out) = pipeline
+                .run_sample(seed, k, &scan, set)
+                .map_err(|e| TrainError::Step { step, what: format!("augmentation: {e}") })?;
+            Ok(out)
+        })
+        .collect()
 }
 
 /// The authors' test-time RangeInterpolation for `dataset` (design §5.6): 1×3 window at the

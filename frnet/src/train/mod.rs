@@ -1,15 +1,28 @@
-//! Supervised training (design §7): the TOML run configuration, the objective, the data feed
-//! through the mixing pipeline, and the loop with validation and checkpoints.
+//! Training (design §7): the run file, the objective, the data feed through the mixing
+//! pipeline, and the one loop ([`TrainLoop`]) that drives every kind of step ([`TrainStep`]):
+//! supervised here ([`SupervisedStep`]), the mean teacher in the `semi` crate.
 
 mod config;
 mod data;
+mod dataset_spec;
+mod events;
 mod objective;
-mod trainer;
+pub mod policy;
+mod supervised;
+mod train_loop;
 
 #[cfg(test)]
 mod tests;
 
-pub use config::{AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, TrainConfig};
-pub use data::{sample_index, test_interp, test_interp_for, train_pipeline, ScanSet};
+pub use config::{
+    toml_error, AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, NoSemi, TrainConfig,
+};
+pub use data::{
+    labeled_scans, sample_index, subsample, test_interp, test_interp_for, train_pipeline, ScanSet,
+    LABELED_SUBSAMPLE,
+};
+pub use dataset_spec::{DatasetSpec, SynthSource};
+pub use events::{EvalScores, Event, Observer, RunInfo, SemiParts, EVENTS_SCHEMA};
 pub use objective::{frnet_loss, LossParts};
-pub use trainer::{Event, Observer, TrainError, Trainer};
+pub use supervised::{open_val, SupervisedStep, TrainError, Trainer};
+pub use train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};

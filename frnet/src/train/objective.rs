@@ -20,6 +20,16 @@ pub struct LossParts {
     pub boundary: f64,
 }
 
+impl LossParts {
+    /// The terms in words, for a message about a loss that is not finite.
+    pub fn describe(&self) -> String {
+        format!(
+            "point CE {}, frustum CE {}, Lovász {}, boundary {}",
+            self.point_ce, self.frustum_ce, self.lovasz, self.boundary
+        )
+    }
+}
+
 /// The total loss and its parts. The batch must carry labels.
 pub fn frnet_loss(
     out: &FrnetOutput,

@@ -141,8 +141,8 @@ fn trainer_runs_checkpoints_and_resumes() {
     let text = format!(
         r#"
 output = "{out}"
-[data]
-dataset = "semantickitti"
+[dataset]
+format = "semantickitti"
 root = "{root}"
 train_sequences = ["00"]
 val_sequences = ["01"]
@@ -158,7 +158,7 @@ log_every = 1
         out = dir.path().join("run").display(),
         root = data.display()
     );
-    let cfg = TrainConfig::from_toml(&text, "test.toml").unwrap();
+    let cfg = <TrainConfig>::from_toml(&text, "test.toml").unwrap();
     let mut events = Vec::new();
     let mut trainer = Trainer::new(cfg.clone()).unwrap();
     let mut obs =
@@ -175,7 +175,7 @@ log_every = 1
     more.train.steps = 6;
     let mut resumed = Trainer::new(more).unwrap();
     resumed.resume(&last).unwrap();
-    assert_eq!(resumed.step, 4);
+    assert_eq!(resumed.step(), 4);
     let mut steps = Vec::new();
     resumed
         .run(&mut |e: &Event| {
@@ -188,24 +188,24 @@ log_every = 1
     // NaN inputs stop the run with a message naming the step (the loss or, where BN turns the
     // NaN into a finite loss, the gradient norm is not finite).
     let mut bad = Trainer::new(cfg).unwrap();
-    let mut batch = bad.batch_for_step(0).unwrap();
+    let mut batch = bad.steps.batch_for_step(0).unwrap();
     batch.points = (batch.points * f64::NAN).unwrap();
-    let err = bad.train_step(&batch).unwrap_err().to_string();
+    let err = bad.steps.train_step(&batch, 0, 1e-3).unwrap_err().to_string();
     assert!(err.starts_with("step 0: the ") && err.contains("NaN") && err.ends_with("stopping"), "{err}");
 }
 
 #[test]
 fn config_errors_name_the_key() {
-    let base = "output = \"x\"\n[data]\ndataset = \"semantickitti\"\nroot = \"r\"\n[model]\npreset = \"frnet-tiny\"\n";
-    let err = |extra: &str| TrainConfig::from_toml(&format!("{base}{extra}"), "run.toml").unwrap_err();
+    let base = "output = \"x\"\n[dataset]\nformat = \"semantickitti\"\nroot = \"r\"\n[model]\npreset = \"frnet-tiny\"\n";
+    let err = |extra: &str| <TrainConfig>::from_toml(&format!("{base}{extra}"), "run.toml").unwrap_err();
     assert!(err("[loop]\nsteps = 0\n").contains("loop.steps"), "{}", err("[loop]\nsteps = 0\n"));
     assert!(err("[model.overrides]\nwidth = 3\n").contains("model.overrides.width"));
     assert!(err("[loop]\ngrad_clip = -1.0\n").contains("loop.grad_clip"));
     assert!(err("[loop]\nbogus = 1\n").contains("bogus"));
-    let e = TrainConfig::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
+    let e = <TrainConfig>::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
     assert!(e.contains("model.preset") && e.starts_with("run.toml"), "{e}");
     // A Tab. 4 row by override.
-    let ok = TrainConfig::from_toml(
+    let ok = <TrainConfig>::from_toml(
         &format!("{base}[model.overrides]\npoint_fusion = false\naux_heads = [0]\n"),
         "r",
     )
@@ -266,7 +266,7 @@ fn augment_mixer_and_interp_window_reach_the_pipeline() {
     assert_eq!(r.window, Window::Cross3x3);
     assert_eq!(test_interp_for(&cross, DatasetKind::SemanticKitti, 19).window, Window::Cross3x3);
 
-    let text = "output = \"x\"\n[data]\ndataset = \"semantickitti\"\nroot = \"x\"\n[model]\npreset = \"frnet-cpu\"\n[augment]\ntrain = \"authors-train\"\nrange_interp = true\nmixer = \"mix3d\"\n";
-    let e = TrainConfig::from_toml(text, "t.toml").unwrap_err();
+    let text = "output = \"x\"\n[dataset]\nformat = \"semantickitti\"\nroot = \"x\"\n[model]\npreset = \"frnet-cpu\"\n[augment]\ntrain = \"authors-train\"\nrange_interp = true\nmixer = \"mix3d\"\n";
+    let e = <TrainConfig>::from_toml(text, "t.toml").unwrap_err();
     assert!(e.contains("augment.mixer") && e.contains("mix3d"), "{e}");
 }

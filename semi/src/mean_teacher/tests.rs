@@ -5,7 +5,11 @@ use std::sync::OnceLock;
 
 use frnet::synth::{write_dataset, SynthConfig};
 
+use candle_nn::VarMap;
+use frnet::train::{ScanSet, TrainStep};
+
 use super::*;
+use crate::{LabelSplit, MixerKind, SemiRun, SemiRunConfig};
 
 /// 2 sequences × 3 scans, written once for all tests (00 trains, 01 validates).
 fn data() -> &'static Path {
@@ -22,18 +26,17 @@ fn data() -> &'static Path {
 fn run_cfg(out: &Path, mixer: &str, semi: &str) -> SemiRunConfig {
     let text = format!(
         r#"
-[train]
 output = "{out}"
-[train.data]
-dataset = "semantickitti"
+[dataset]
+format = "semantickitti"
 root = "{root}"
 train_sequences = ["00"]
 val_sequences = ["01"]
 max_points = 3000
 max_val_scans = 1
-[train.model]
+[model]
 preset = "frnet-tiny"
-[train.loop]
+[loop]
 steps = 2
 batch_size = 1
 val_every = 1
@@ -51,9 +54,28 @@ threshold = 0.0
     SemiRunConfig::from_toml(&text, "test.toml").unwrap()
 }
 
+fn semi_of(cfg: &mut SemiRunConfig) -> &mut crate::SemiConfig {
+    cfg.semi.as_mut().unwrap()
+}
+
 fn vars(v: &VarMap) -> std::collections::BTreeMap<String, Vec<f32>> {
     let data = v.data().lock().unwrap();
     data.iter().map(|(n, t)| (n.clone(), t.as_tensor().flatten_all().unwrap().to_vec1().unwrap())).collect()
+}
+
+/// The mean-teacher step of `cfg` on its split, outside a run.
+fn mt_step(cfg: &SemiRunConfig) -> MeanTeacherStep {
+    let semi = cfg.semi.clone().unwrap();
+    let data = cfg.dataset.data_config().unwrap();
+    let train = ScanSet::open(&data, frnet::data::Split::Train).unwrap();
+    let split = LabelSplit::uniform(train.len(), semi.fraction, semi.split_seed).unwrap();
+    let model = cfg.model.build(cfg.kind().unwrap()).unwrap();
+    MeanTeacherStep::new(cfg, &model, split.labeled_set(&train), split.unlabeled_set(&train)).unwrap()
+}
+
+fn json_lines(path: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 #[test]
@@ -63,84 +85,119 @@ fn every_mixer_runs_end_to_end() {
     {
         let dir = tempfile::tempdir().unwrap();
         let cfg = run_cfg(dir.path(), mixer, extra);
-        let mut mt = MeanTeacher::new(cfg).unwrap();
-        assert_eq!((mt.split.labeled.len(), mt.split.unlabeled.len()), (1, 2));
-        let mut events = Vec::new();
-        let outcome = mt.run(&mut |e: &Event| events.push(e.clone())).unwrap();
+        let mut run = SemiRun::new(cfg).unwrap();
+        assert_eq!((run.split.labeled.len(), run.split.unlabeled.len()), (1, 2));
+        let outcome = run.run(&mut |_: &frnet::train::Event| {}).unwrap();
         assert_eq!(outcome.steps, 2);
-        assert_eq!(outcome.report.scans, 1);
-        let steps: Vec<_> = events
-            .iter()
-            .filter_map(|e| match e {
-                Event::Step { loss, sup, mix, consistency, pseudo_kept, .. } => {
-                    Some((*loss, *sup, *mix, *consistency, *pseudo_kept))
-                }
-                _ => None,
-            })
-            .collect();
-        assert_eq!(steps.len(), 2, "{mixer}");
-        for (loss, sup, mix, cons, kept) in steps {
-            assert!(loss.is_finite() && sup.is_finite() && sup > 0.0, "{mixer}: {loss} {sup}");
+        assert_eq!(outcome.report().unwrap().scans, 1);
+        let out = dir.path();
+        let events = json_lines(&out.join("events.jsonl"));
+        let kinds: Vec<&str> = events.iter().map(|e| e["type"].as_str().unwrap()).collect();
+        assert_eq!(kinds.iter().filter(|k| **k == "step").count(), 2, "{mixer}");
+        assert_eq!(kinds.iter().filter(|k| **k == "eval").count(), 2, "{mixer}");
+        assert_eq!((kinds[0], *kinds.last().unwrap()), ("start", "summary"), "{mixer}");
+        assert_eq!(events[0]["schema"], frnet::train::EVENTS_SCHEMA, "{mixer}");
+        for e in events.iter().filter(|e| e["type"] == "step") {
+            let (loss, sup) = (e["loss"]["total"].as_f64().unwrap(), e["loss"]["point_ce"].as_f64().unwrap());
+            assert!(loss.is_finite() && sup > 0.0, "{mixer}: {e}");
             if mixer == "none" {
-                assert_eq!((mix, cons, loss), (0.0, 0.0, sup));
+                assert!(e.get("semi").is_none(), "{mixer}: a supervised step has no semi part");
             } else {
-                assert!(mix > 0.0 && cons >= 0.0 && kept == 1.0, "{mixer}: threshold 0 keeps all");
-                assert!(loss >= sup, "{mixer}");
+                let s = &e["semi"];
+                assert!(s["mix"].as_f64().unwrap() > 0.0 && s["consistency"].as_f64().unwrap() >= 0.0);
+                assert_eq!(s["pseudo_kept"], 1.0, "{mixer}: threshold 0 keeps all");
+                assert!(loss >= s["sup"].as_f64().unwrap(), "{mixer}");
             }
         }
-        assert_eq!(events.iter().filter(|e| matches!(e, Event::Eval { .. })).count(), 2, "{mixer}");
-        let out = dir.path();
-        let lines = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
-        let kinds: Vec<String> = lines
-            .lines()
-            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["type"].as_str().unwrap().into())
-            .collect();
-        assert_eq!(kinds, ["start", "step", "eval", "step", "eval", "summary"], "{mixer}");
+        let evaluated = if mixer == "none" { "student" } else { "teacher" };
+        assert!(events.iter().filter(|e| e["type"] == "eval").all(|e| e["model"] == evaluated), "{mixer}");
         for f in
-            ["split/labeled.txt", "split/unlabeled.txt", "config.toml", "checkpoints/final/model.safetensors"]
+            ["split/labeled.txt", "split/unlabeled.txt", "config.toml", "checkpoints/last/model.safetensors"]
         {
             assert!(out.join(f).is_file(), "{mixer}: {f}");
         }
-        // The final checkpoint is the evaluated model's weights.
-        let saved = VarMap::new();
-        frnet::model::Frnet::new(VarBuilder::from_varmap(&saved, DType::F32, &Device::Cpu), &mt.model_cfg)
-            .unwrap();
-        frnet::checkpoint::load_weights(&out.join("checkpoints/final"), &saved).unwrap();
-        assert_eq!(vars(&saved), vars(mt.eval_vars()), "{mixer}");
+        assert_eq!(out.join("checkpoints/last/student.safetensors").is_file(), mixer != "none", "{mixer}");
         // The config file reads back; a second run on the saved split folder reuses it.
         let mut again =
             SemiRunConfig::from_toml(&std::fs::read_to_string(out.join("config.toml")).unwrap(), "c")
                 .unwrap();
-        again.semi.split_dir = Some(out.join("split"));
-        again.semi.split_seed = 99;
-        assert_eq!(MeanTeacher::new(again).unwrap().split, mt.split, "{mixer}");
+        semi_of(&mut again).split_dir = Some(out.join("split"));
+        semi_of(&mut again).split_seed = 99;
+        assert_eq!(SemiRun::new(again).unwrap().split, run.split, "{mixer}");
     }
+}
+
+/// Events without their timing fields, for comparing two runs.
+fn untimed(mut events: Vec<serde_json::Value>) -> Vec<serde_json::Value> {
+    for e in &mut events {
+        if let Some(o) = e.as_object_mut() {
+            for k in ["step_s", "points_per_s", "seconds", "elapsed_s"] {
+                o.remove(k);
+            }
+        }
+    }
+    events
+}
+
+/// A mean-teacher run resumed from its step-2 checkpoint ends bit for bit where the
+/// uninterrupted run ends: teacher, student, optimiser and the events file.
+#[test]
+fn a_resumed_mean_teacher_run_is_bit_identical() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let cfg = |out: &Path| {
+        let mut c = run_cfg(out, "frustum_mix", "");
+        (c.train.steps, c.train.val_every, c.train.keep_every) = (4, 2, 2);
+        c
+    };
+    SemiRun::new(cfg(a.path())).unwrap().run(&mut |_: &frnet::train::Event| {}).unwrap();
+    // b as a run killed after step 3 leaves it: the whole events file (resume cuts it back) and
+    // the step-2 checkpoint.
+    let ck = b.path().join("checkpoints/step-000002");
+    std::fs::create_dir_all(&ck).unwrap();
+    for f in std::fs::read_dir(a.path().join("checkpoints/step-000002")).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), ck.join(f.file_name())).unwrap();
+    }
+    std::fs::copy(a.path().join("events.jsonl"), b.path().join("events.jsonl")).unwrap();
+    let mut resumed = SemiRun::new(cfg(b.path())).unwrap();
+    resumed.resume(&ck).unwrap();
+    assert_eq!(resumed.step(), 2);
+    resumed.run(&mut |_: &frnet::train::Event| {}).unwrap();
+    for f in ["model.safetensors", "student.safetensors", "optimizer.safetensors"] {
+        let (x, y) = (a.path().join("checkpoints/last").join(f), b.path().join("checkpoints/last").join(f));
+        assert!(std::fs::read(&x).unwrap() == std::fs::read(&y).unwrap(), "{f} differs after resume");
+    }
+    let ea = untimed(json_lines(&a.path().join("events.jsonl")));
+    let eb = untimed(json_lines(&b.path().join("events.jsonl")));
+    // The resumed file holds a second start event (start_step 2); everything else is the same.
+    let eb: Vec<_> = eb.into_iter().filter(|e| !(e["type"] == "start" && e["start_step"] == 2)).collect();
+    assert_eq!(ea, eb);
 }
 
 #[test]
 fn first_step_is_deterministic_and_teacher_keeps_its_bn() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = run_cfg(dir.path(), "laser_mix", "");
-    cfg.semi.threshold = 0.9;
+    semi_of(&mut cfg).threshold = 0.9;
     let first_step = |cfg: &SemiRunConfig| {
-        let mut mt = MeanTeacher::new(cfg.clone()).unwrap();
-        let Engine::Semi(s) = &mut mt.engine else { unreachable!() };
+        let mut s = mt_step(cfg);
         assert_eq!(vars(&s.teacher_vars), vars(&s.student_vars), "step 0: the teacher is a copy");
         let t0 = vars(&s.teacher_vars);
         let r = s.train_step(0, 1e-3).unwrap();
         let (t1, s1) = (vars(&s.teacher_vars), vars(&s.student_vars));
         let next = s.train_step(1, 1e-3).unwrap();
-        (r, t0, t1, s1, next.consistency)
+        (r, t0, t1, s1, next.semi.unwrap().consistency)
     };
     let (a, t0, t1, s1, next_consistency) = first_step(&cfg);
     let (b, ..) = first_step(&cfg);
+    let (sa, sb) = (a.semi.clone().unwrap(), b.semi.clone().unwrap());
     // Step 0: teacher = student on the same batches, so the consistency term is exactly 0.
-    assert!(a.loss.is_finite() && a.mix > 0.0 && a.consistency == 0.0);
+    assert!(a.loss.total.is_finite() && sa.mix > 0.0 && sa.consistency == 0.0);
     assert!(next_consistency > 0.0, "after one step the two differ");
-    assert_eq!((a.loss, a.sup, a.mix, a.consistency), (b.loss, b.sup, b.mix, b.consistency), "same seed");
+    assert_eq!((a.loss.total, &sa), (b.loss.total, &sb), "same seed");
     let mut other = cfg.clone();
-    other.train.train.seed = 5;
-    assert_ne!(first_step(&other).0.loss, a.loss, "another seed, another step");
+    other.train.seed = 5;
+    assert_ne!(first_step(&other).0.loss.total, a.loss.total, "another seed, another step");
     let (mut stats, mut params) = (0, 0);
     for (name, t) in &t1 {
         let ema: Vec<f32> = t0[name].iter().zip(&s1[name]).map(|(t, s)| t * 0.99f32 + s * 0.01f32).collect();
@@ -156,6 +213,7 @@ fn first_step_is_deterministic_and_teacher_keeps_its_bn() {
         }
     }
     assert!(params > 0 && stats > 0, "{params} parameters, {stats} moved statistics");
+    assert!(!mt_step(&cfg).eval_models().is_empty());
 }
 
 #[test]
@@ -164,18 +222,18 @@ fn config_errors_name_the_key() {
     let err = |semi: &str| {
         let mut cfg = run_cfg(dir.path(), "laser_mix", "");
         let fraction = if semi.starts_with("fraction") { "" } else { "fraction = 0.34\n" };
-        cfg.semi = toml::from_str(&format!("mixer = \"laser_mix\"\n{fraction}{semi}")).unwrap();
-        match MeanTeacher::new(cfg) {
+        cfg.semi = Some(toml::from_str(&format!("mixer = \"laser_mix\"\n{fraction}{semi}")).unwrap());
+        match SemiRun::new(cfg) {
             Ok(_) => panic!("{semi}: accepted"),
             Err(e) => e.to_string(),
         }
     };
     let mut cfg = run_cfg(dir.path(), "frustum_mix", "");
-    cfg.semi.fraction = 1.0;
-    let e = MeanTeacher::new(cfg.clone()).err().unwrap().to_string();
+    semi_of(&mut cfg).fraction = 1.0;
+    let e = SemiRun::new(cfg.clone()).err().unwrap().to_string();
     assert_eq!(e, "semi.fraction: 1 leaves no unlabeled scans for mixer frustum_mix");
-    cfg.semi.mixer = MixerKind::None;
-    assert!(MeanTeacher::new(cfg).is_ok(), "fraction 1 without a mixer is plain supervised training");
+    semi_of(&mut cfg).mixer = MixerKind::None;
+    assert!(SemiRun::new(cfg).is_ok(), "fraction 1 without a mixer is plain supervised training");
     for (semi, key) in [
         ("fraction = 1.5", "semi.fraction"),
         ("threshold = -0.1", "semi.threshold"),
@@ -197,19 +255,18 @@ fn config_errors_name_the_key() {
 fn step_timing() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = run_cfg(dir.path(), "laser_mix", "");
-    cfg.train.model.preset = "frnet-cpu".into();
-    cfg.train.data.max_points = Some(20_000);
-    cfg.semi.threshold = 0.9;
-    let mut mt = MeanTeacher::new(cfg).unwrap();
-    let Engine::Semi(s) = &mut mt.engine else { unreachable!() };
+    cfg.model.preset = "frnet-cpu".into();
+    cfg.dataset.max_points = Some(20_000);
+    semi_of(&mut cfg).threshold = 0.9;
+    let mut s = mt_step(&cfg);
     for step in 0..3 {
         let t0 = std::time::Instant::now();
         let r = s.train_step(step, 1e-3).unwrap();
         eprintln!(
             "step {step}: {:.2} s (loss {:.3}, kept {:.3})",
             t0.elapsed().as_secs_f64(),
-            r.loss,
-            r.pseudo_kept
+            r.loss.total,
+            r.semi.unwrap().pseudo_kept
         );
     }
 }

@@ -1,0 +1,169 @@
+//! `[dataset]` of a run file: a synthetic profile generated on first use, or a real dataset's
+//! root and format; resolved into the scan lists' [`DataConfig`].
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::DataConfig;
+use crate::data::DatasetKind;
+use crate::synth::{Profile, SynthConfig};
+
+/// `[dataset]`: `synthetic = "kitti64"` (or nuscenes32, poss40) with its generator's keys, or
+/// `root` + `format` for a real dataset; the split and subsampling keys apply to both.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub synthetic: Option<Profile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scribble: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sequences: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scans_per_sequence: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub synth_seed: Option<u64>,
+    /// The synthetic datasets' cache folder (default `data/synth`, relative to the working folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cache: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub root: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<DatasetKind>,
+    /// Training sequences; default: the dataset's train split (synthetic: all but the last).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_sequences: Option<Vec<String>>,
+    /// Validation sequences; default: the dataset's val split (synthetic: the last).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_sequences: Option<Vec<String>>,
+    /// Use at most this many training / validation scans (evenly spaced); 0 or absent: all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_train_scans: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_val_scans: Option<usize>,
+    /// Randomly keep at most this many points of every training scan before augmentation (our
+    /// CPU-scale measure; the authors' first version kept 90 % with PointSample). Evaluation
+    /// always sees every point.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_points: Option<usize>,
+}
+
+/// A synthetic dataset and the cache folder it lives in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthSource {
+    pub cfg: SynthConfig,
+    pub dir: PathBuf,
+}
+
+impl DatasetSpec {
+    /// The synthetic dataset, `None` for real data; errors name the key.
+    pub fn synth(&self) -> Result<Option<SynthSource>, String> {
+        let Some(profile) = self.synthetic else { return Ok(None) };
+        if self.root.is_some() {
+            return Err("dataset.root: not allowed with dataset.synthetic (give one of them)".into());
+        }
+        if self.format.is_some() {
+            return Err(
+                "dataset.format: not allowed with dataset.synthetic (scribble = true selects scribblekitti)"
+                    .into(),
+            );
+        }
+        let cfg = SynthConfig {
+            profile,
+            sequences: self.sequences.unwrap_or(6),
+            scans_per_sequence: self.scans_per_sequence.unwrap_or(40),
+            seed: self.synth_seed.unwrap_or(0),
+            scribble: self.scribble.unwrap_or(false),
+            first_sequence: 0,
+        };
+        cfg.validate().map_err(|e| format!("dataset: {e}"))?;
+        let name = format!(
+            "{}-{}x{}-s{}{}",
+            profile.name(),
+            cfg.sequences,
+            cfg.scans_per_sequence,
+            cfg.seed,
+            if cfg.scribble { "-scribble" } else { "" }
+        );
+        let dir = self.cache.clone().unwrap_or_else(|| PathBuf::from("data/synth")).join(name);
+        Ok(Some(SynthSource { cfg, dir }))
+    }
+
+    /// The dataset kind the scans are read as (synthetic data is written in the KITTI layout).
+    pub fn kind(&self) -> Result<DatasetKind, String> {
+        match (self.synthetic, self.format) {
+            (Some(_), _) if self.scribble == Some(true) => Ok(DatasetKind::ScribbleKitti),
+            (Some(_), _) => Ok(DatasetKind::SemanticKitti),
+            (None, Some(kind)) => Ok(kind),
+            (None, None) => Err(
+                "dataset.format: required with dataset.root (semantickitti, scribblekitti, semanticposs or nuscenes)"
+                    .into(),
+            ),
+        }
+    }
+
+    /// The scan lists' configuration of this dataset.
+    pub fn data_config(&self) -> Result<DataConfig, String> {
+        let nonzero = |n: Option<usize>| n.filter(|&n| n > 0);
+        let (root, train, val) = match self.synth()? {
+            Some(s) => {
+                let all: Vec<String> = s.cfg.sequence_ids().map(|i| format!("{i:02}")).collect();
+                let (train, val) = match all.split_last() {
+                    Some((last, rest)) if !rest.is_empty() => (rest.to_vec(), vec![last.clone()]),
+                    _ => (all.clone(), all.clone()),
+                };
+                (s.dir, Some(train), Some(val))
+            }
+            None => {
+                for (key, set) in [
+                    ("scribble", self.scribble.is_some()),
+                    ("sequences", self.sequences.is_some()),
+                    ("scans_per_sequence", self.scans_per_sequence.is_some()),
+                    ("synth_seed", self.synth_seed.is_some()),
+                    ("cache", self.cache.is_some()),
+                ] {
+                    if set {
+                        return Err(format!(
+                            "dataset.{key}: a synthetic-dataset key, not allowed with dataset.root"
+                        ));
+                    }
+                }
+                let root = self.root.clone().ok_or(
+                    "dataset: needs `synthetic = \"kitti64\"` (or nuscenes32, poss40) or `root` and `format`",
+                )?;
+                (root, None, None)
+            }
+        };
+        if self.max_points == Some(0) {
+            return Err("dataset.max_points: must be at least 1".into());
+        }
+        Ok(DataConfig {
+            dataset: self.kind()?,
+            root,
+            train_sequences: self.train_sequences.clone().or(train),
+            val_sequences: self.val_sequences.clone().or(val),
+            max_train_scans: nonzero(self.max_train_scans),
+            max_val_scans: nonzero(self.max_val_scans),
+            max_points: self.max_points,
+        })
+    }
+
+    /// `synthetic kitti64 6x40` / `semantickitti /data/kitti`.
+    pub fn summary(&self) -> String {
+        match self.synth() {
+            Ok(Some(s)) => format!(
+                "synthetic {} {}x{}{}",
+                s.cfg.profile,
+                s.cfg.sequences,
+                s.cfg.scans_per_sequence,
+                if s.cfg.scribble { " scribble" } else { "" }
+            ),
+            _ => format!(
+                "{} {}",
+                self.format.map_or("?", |k| k.name()),
+                self.root.as_ref().map_or("?".into(), |r| r.display().to_string())
+            ),
+        }
+    }
+}

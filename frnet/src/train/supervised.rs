@@ -1,0 +1,190 @@
+//! Supervised training (design §7) as a [`TrainStep`]: seeded batches through the mixing
+//! pipeline, the FRNet objective, AdamW; and [`Trainer`], that step in the loop.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use candle_nn::VarMap;
+use mixing::Pipeline;
+
+use super::data::{labeled_scans, train_pipeline, ScanSet};
+use super::events::RunInfo;
+use super::train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};
+use super::{frnet_loss, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
+use crate::batch::Batch;
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::data::Split;
+use crate::model::{build_model, inference_model, Frnet, ModelConfig};
+use crate::optim::AdamW;
+
+/// A training failure, one line naming what and where.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    #[error("step {step}: {what}")]
+    Step { step: u64, what: String },
+    #[error("step {step}: the loss is {value} ({parts}); stopping")]
+    NonFinite { step: u64, value: f64, parts: String },
+    #[error("{path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
+}
+
+fn model_err(what: &'static str) -> impl Fn(candle_core::Error) -> TrainError {
+    move |e| TrainError::Config(format!("{what}: {e}"))
+}
+
+/// One supervised step: a labeled batch, the objective, the optimiser.
+pub struct SupervisedStep {
+    pub model_cfg: ModelConfig,
+    pub varmap: VarMap,
+    pub model: Frnet,
+    /// The same weights without autograd tracking, for validation (see [`inference_model`]).
+    eval_model: Frnet,
+    pub optimizer: AdamW,
+    train: ScanSet,
+    pipeline: Pipeline,
+    loss: LossConfig,
+    lp: LoopConfig,
+    max_points: Option<usize>,
+    device: Device,
+}
+
+impl SupervisedStep {
+    /// The model (seeded initialisation), optimiser and pipeline of `cfg`, training on `train`.
+    pub fn new<S>(cfg: &TrainConfig<S>, model_cfg: &ModelConfig, train: ScanSet) -> Result<Self, TrainError> {
+        if train.is_empty() || !train.labelled() {
+            let root = cfg.dataset.data_config().map(|d| d.root).unwrap_or_default();
+            return Err(TrainError::Config(format!(
+                "data: the training split under {} needs scans with labels",
+                root.display()
+            )));
+        }
+        let device = Device::Cpu;
+        let (varmap, model) =
+            build_model(model_cfg, Some(cfg.train.seed), &device).map_err(model_err("model"))?;
+        let eval_model = inference_model(&varmap, model_cfg, &device).map_err(model_err("model"))?;
+        let optimizer = AdamW::new(&varmap, cfg.optimizer).map_err(model_err("optimizer"))?;
+        let kind = cfg.kind().map_err(TrainError::Config)?;
+        let pipeline = train_pipeline(&cfg.augment, kind, model_cfg).map_err(TrainError::Config)?;
+        let max_points = cfg.dataset.max_points;
+        Ok(Self {
+            model_cfg: model_cfg.clone(),
+            varmap,
+            model,
+            eval_model,
+            optimizer,
+            train,
+            pipeline,
+            loss: cfg.loss,
+            lp: cfg.train,
+            max_points,
+            device,
+        })
+    }
+
+    /// Loads and augments the scans of step `step`, on all cores, each with its own stream.
+    pub fn batch_for_step(&self, step: u64) -> Result<Batch, TrainError> {
+        let scans = labeled_scans(&self.train, &self.pipeline, &self.lp, self.max_points, step)?;
+        Batch::new(&scans, &self.model_cfg, &self.device)
+            .map_err(|e| TrainError::Step { step, what: e.to_string() })
+    }
+
+    /// One optimiser step on `batch` at `lr`: the loss parts and the gradient norm (before clipping).
+    pub fn train_step(&mut self, batch: &Batch, step: u64, lr: f64) -> Result<(LossParts, f64), TrainError> {
+        let fail = |e: candle_core::Error| TrainError::Step { step, what: e.to_string() };
+        let out = self.model.forward_t(batch, true).map_err(fail)?;
+        let (loss, parts) = frnet_loss(&out, batch, &self.loss, self.model_cfg.ignore_index).map_err(fail)?;
+        let describe = || parts.describe();
+        let (_, norm) = optimise(&loss, describe, &mut self.optimizer, self.lp.grad_clip, lr, step)?;
+        Ok((parts, norm))
+    }
+}
+
+impl TrainStep for SupervisedStep {
+    fn info(&self) -> RunInfo {
+        RunInfo {
+            kind: "supervised",
+            mixer: None,
+            labeled: self.train.len(),
+            unlabeled: 0,
+            parameters: crate::params::count_parameters(&self.varmap).total,
+        }
+    }
+
+    fn step(&mut self, step: u64, lr: f64) -> Result<StepStats, TrainError> {
+        let batch = self.batch_for_step(step)?;
+        let (loss, grad_norm) = self.train_step(&batch, step, lr)?;
+        Ok(StepStats { loss, semi: None, grad_norm, points: batch.num_points() })
+    }
+
+    fn eval_models(&self) -> Vec<(&'static str, &Frnet)> {
+        vec![("student", &self.eval_model)]
+    }
+
+    fn save(&self, dir: &Path, meta: &CheckpointMeta) -> Result<(), TrainError> {
+        Ok(checkpoint::save_checkpoint(dir, &self.varmap, &self.model_cfg, Some(&self.optimizer), meta)?)
+    }
+
+    fn restore(&mut self, dir: &Path) -> Result<(), TrainError> {
+        checkpoint::load_weights(dir, &self.varmap)?;
+        checkpoint::load_optimizer(dir, &mut self.optimizer)?;
+        Ok(())
+    }
+}
+
+/// The validation split of `cfg`, when it validates (`val_every` or named val sequences).
+pub fn open_val<S>(cfg: &TrainConfig<S>) -> Result<Option<ScanSet>, TrainError> {
+    let data = cfg.dataset.data_config().map_err(TrainError::Config)?;
+    if cfg.train.val_every > 0 || data.val_sequences.is_some() {
+        Ok(Some(ScanSet::open(&data, Split::Val)?))
+    } else {
+        Ok(None)
+    }
+}
+
+/// A supervised run: [`SupervisedStep`] in the [`TrainLoop`].
+pub struct Trainer {
+    pub steps: SupervisedStep,
+    pub train_loop: TrainLoop,
+}
+
+impl Trainer {
+    /// Builds the model (seeded initialisation), optimiser, schedule and data of `cfg`.
+    pub fn new(cfg: TrainConfig) -> Result<Self, TrainError> {
+        let cfg = cfg.resolved().map_err(TrainError::Config)?;
+        cfg.validate().map_err(TrainError::Config)?;
+        let data = cfg.dataset.data_config().map_err(TrainError::Config)?;
+        let train = ScanSet::open(&data, Split::Train)?;
+        Self::with_train_set(cfg, train)
+    }
+
+    /// As [`Trainer::new`], training on `train` instead of the configured split.
+    pub fn with_train_set(cfg: TrainConfig, train: ScanSet) -> Result<Self, TrainError> {
+        cfg.validate().map_err(TrainError::Config)?;
+        let model_cfg =
+            cfg.model.build(cfg.kind().map_err(TrainError::Config)?).map_err(TrainError::Config)?;
+        let steps = SupervisedStep::new(&cfg, &model_cfg, train)?;
+        let run = TrainLoop::new(&cfg, &model_cfg, open_val(&cfg)?)?;
+        Ok(Self { steps, train_loop: run })
+    }
+
+    /// Optimiser steps done.
+    pub fn step(&self) -> u64 {
+        self.train_loop.step
+    }
+
+    /// Continues from a checkpoint: weights, optimiser moments, step and best metric.
+    pub fn resume(&mut self, dir: &Path) -> Result<(), TrainError> {
+        self.train_loop.resume(&mut self.steps, dir)
+    }
+
+    /// Runs from the current step to the configured end.
+    pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunOutcome, TrainError> {
+        self.train_loop.run(&mut self.steps, obs)
+    }
+}
