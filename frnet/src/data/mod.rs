@@ -6,6 +6,8 @@
 //!   [`nuscenes_list`]: scan lists, built once from the devkit's JSON tables.
 //! - [`LabelMap`]: raw ids ↔ training ids (classes `0..C`, ignore = `C`, as FRNet / mmdet3d).
 //! - [`DatasetKind`] and [`load_scan`]: one entry point per benchmark, returning raw label ids.
+//! - [`DatasetProfile`]: what the augmentation presets need per dataset (sensor, grids, ignore
+//!   id, class lists), also for a synthetic sensor written in the KITTI layout.
 //!
 //! Bad-input policy: no reader panics; each failure is one [`DataError`] line naming the file and
 //! the cause (size not a multiple of the record, empty file, label count ≠ point count, missing
@@ -23,6 +25,7 @@ mod label_tables;
 pub mod nuscenes;
 pub mod nuscenes_list;
 pub mod poss;
+pub mod profile;
 
 #[cfg(test)]
 mod bad_input_tests;
@@ -39,3 +42,4 @@ pub use nuscenes::{
 };
 pub use nuscenes_list::{nuscenes_list_from_tables, read_nuscenes_list, write_nuscenes_list};
 pub use poss::{read_poss_tag, tag_pixels};
+pub use profile::DatasetProfile;
