@@ -3,13 +3,14 @@
 
 use std::path::Path;
 
-use mixing::{FrustumMix, Op, Pipeline, PipelineConfig, RangeInterp, Scan, ScanSource, Window};
+use mixing::{Pipeline, RangeInterp, Scan, ScanSource};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::presets::{self, preset_pipeline};
 use super::{AugmentConfig, DataConfig};
-use crate::data::{DataError, DatasetKind, ScanRef, Split};
+use crate::data::{DataError, DatasetKind, DatasetProfile, ScanRef, Split};
 use crate::model::ModelConfig;
 
 /// Scans of one split; `load` maps raw ids to training ids (ignore = the map's ignore index).
@@ -85,102 +86,34 @@ pub fn sample_index(seed: u64, k: u64, len: usize) -> usize {
     order[(k % len as u64) as usize]
 }
 
-/// The authors' test-time RangeInterpolation for `dataset` (design §5.6): 1×3 window at the
-/// dataset's interpolation grid (KITTI 64×2048, nuScenes 32×1920; POSS 40×1920, our choice).
+/// The authors' test-time RangeInterpolation for `dataset` (design §5.6): 1×3 window on the
+/// dataset's range grid ([`DatasetProfile::range_grid`]).
 pub fn test_interp(dataset: DatasetKind, ignore: u32) -> RangeInterp {
-    let base = match dataset {
-        DatasetKind::NuScenes => PipelineConfig::authors_test_nuscenes(),
-        _ => PipelineConfig::authors_test_kitti(),
-    };
-    let Op::RangeInterp(mut interp) = base.steps[0].op.clone() else {
-        unreachable!("preset is one RangeInterp")
-    };
-    if dataset == DatasetKind::SemanticPoss {
-        interp.grid = mixing::GridSpec::new(&dataset.sensor(), 40, 1920);
-    }
-    interp.ignore_label = ignore;
-    debug_assert_eq!(interp.window, Window::W1x3);
-    interp
+    presets::authors_interp(&DatasetProfile::of(dataset), ignore)
 }
 
-/// [`test_interp`] on `aug.interp_grid` when one is set (a synthetic sensor's own fov).
+/// [`test_interp`] with `aug`'s window, on `aug.interp_grid` when one is set (a synthetic
+/// sensor's own fov).
 pub fn test_interp_for(aug: &AugmentConfig, dataset: DatasetKind, ignore: u32) -> RangeInterp {
-    let mut interp = test_interp(dataset, ignore);
-    if let Some(grid) = aug.interp_grid {
-        interp.grid = grid;
-    }
-    interp.window = aug.interp_window;
-    interp
+    presets::run_interp(aug, &DatasetProfile::of(dataset), ignore)
 }
 
-/// Replaces the authors' FrustumMix step by `mixer` (Fig. 9b/c), same gate probability.
-fn swap_mixer(cfg: &mut PipelineConfig, mixer: &str, model: &ModelConfig) -> Result<(), String> {
-    let op = match mixer {
-        "frustum_mix" => return Ok(()),
-        "none" => None,
-        "laser_mix" => Some(Op::LaserMix(mixing::LaserMix {
-            fov_up_deg: model.grid.fov_up_deg,
-            fov_down_deg: model.grid.fov_down_deg,
-            ..mixing::LaserMix::default()
-        })),
-        "polar_mix" => Some(Op::PolarMix(mixing::PolarMix::default())),
-        other => return Err(format!("augment.mixer: unknown mixer '{other}'")),
-    };
-    match op {
-        None => cfg.steps.retain(|s| !matches!(s.op, Op::FrustumMix(_))),
-        Some(op) => {
-            for step in cfg.steps.iter_mut().filter(|s| matches!(s.op, Op::FrustumMix(_))) {
-                step.op = op.clone();
-            }
-        }
-    }
-    Ok(())
-}
-
-/// The training pipeline for `model`: the authors' (design §5) with FrustumMix on the model's
-/// grid, the mean-teacher's global view (design §11), or none, or a TOML file;
-/// RangeInterpolation dropped when `range_interp` is off.
+/// The training pipeline for `model`: the preset `aug.train` names ([`preset_pipeline`]:
+/// the authors', the mean-teacher's global view, none, ...) for `dataset`'s profile, or a
+/// pipeline TOML file, which decides for itself (RangeInterpolation included).
 pub fn train_pipeline(
     aug: &AugmentConfig,
     dataset: DatasetKind,
     model: &ModelConfig,
 ) -> Result<Pipeline, String> {
-    let interp = test_interp_for(aug, dataset, model.ignore_index);
-    let mut cfg = match aug.train.as_str() {
-        "authors-train" => {
-            let mut cfg = match dataset {
-                DatasetKind::NuScenes => PipelineConfig::authors_train_nuscenes(),
-                _ => PipelineConfig::authors_train_kitti(),
-            };
-            for step in &mut cfg.steps {
-                match &mut step.op {
-                    Op::FrustumMix(FrustumMix { grid, .. }) => *grid = model.grid,
-                    Op::RangeInterp(r) => *r = interp.clone(),
-                    _ => {}
-                }
-            }
-            swap_mixer(&mut cfg, &aug.mixer, model)?;
-            // POSS has no authors' instance class list; pasting is left out for it.
-            if dataset == DatasetKind::SemanticPoss {
-                cfg.steps.retain(|s| !matches!(s.op, Op::InstanceCopy(_)));
-            }
-            cfg
-        }
-        "global" => {
-            let mut cfg = PipelineConfig::lasermix_view();
-            cfg.steps.push(mixing::Step::new(interp));
-            cfg
-        }
-        "none" => PipelineConfig { steps: vec![mixing::Step::new(interp)] },
-        path => {
+    let cfg = match preset_pipeline(&aug.train, &DatasetProfile::of(dataset), model, aug)? {
+        Some(cfg) => cfg,
+        None => {
+            let path = aug.train.as_str();
             let text = std::fs::read_to_string(Path::new(path))
                 .map_err(|e| format!("augment.train: {path}: {e}"))?;
             toml::from_str(&text).map_err(|e| format!("augment.train: {path}: {}", e.message().trim()))?
         }
     };
-    // A pipeline file decides for itself; the presets follow the switch.
-    if !aug.range_interp && matches!(aug.train.as_str(), "authors-train" | "global" | "none") {
-        cfg.steps.retain(|s| !matches!(s.op, Op::RangeInterp(_)));
-    }
     Pipeline::new(cfg).map_err(|e| format!("augment.train: {e}"))
 }

@@ -4,6 +4,7 @@
 mod config;
 mod data;
 mod objective;
+mod presets;
 mod trainer;
 
 #[cfg(test)]
@@ -12,4 +13,5 @@ mod tests;
 pub use config::{AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, TrainConfig};
 pub use data::{sample_index, test_interp, test_interp_for, train_pipeline, ScanSet};
 pub use objective::{frnet_loss, LossParts};
+pub use presets::{preset_pipeline, PIPELINE_PRESETS};
 pub use trainer::{Event, Observer, TrainError, Trainer};
