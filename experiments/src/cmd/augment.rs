@@ -15,7 +15,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use frnet::data::{io, kitti, load_scan, nuscenes, DataResult, DatasetKind, LabelMap};
+use frnet::data::{io, kitti, load_scan, nuscenes, DataResult, DatasetKind, DatasetProfile, LabelMap};
 use mixing::Scan;
 use serde_json::{json, Value};
 
@@ -36,10 +36,12 @@ pub struct Args {
     #[arg(long, value_enum)]
     op: Option<Op>,
     /// Run a pipeline instead of one op: a TOML `mixing::PipelineConfig` file (`[[steps]]` tables,
-    /// `op = "flip"` ...), or a preset of --dataset: authors-train, authors-test (FRNet's train /
-    /// test pipelines; on POSS the KITTI ones on POSS grids, ignore id and classes),
-    /// lasermix-view. Its mixer steps draw their second scan from the --other scans only: scan A
-    /// is not added to that source. Op flags do not apply; the steps' settings are the config's.
+    /// `op = "flip"` ...), or a preset of --dataset, the same as training's with the frnet model:
+    /// authors-train, authors-test (FRNet's train / test pipelines; on POSS the KITTI ones on POSS
+    /// grids, ignore id and classes), lasermix-view, global (lasermix-view + RangeInterpolation),
+    /// none (RangeInterpolation). Its mixer steps draw their second scan from the --other scans
+    /// only: scan A is not added to that source. Op flags do not apply; the steps' settings are
+    /// the config's.
     #[arg(long, value_name = "FILE.toml|PRESET")]
     pipeline: Option<PathBuf>,
     /// Scan A: a KITTI-layout `.bin` (SemanticKITTI, SemanticPOSS) or a nuScenes `.pcd.bin`.
@@ -113,7 +115,7 @@ pub fn run(args: Args) -> Result<()> {
     let (a, b) = (&inputs.a, inputs.others.first());
     let plan_file = args.plan.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
     let setup = Setup {
-        kind,
+        profile: DatasetProfile::of(kind),
         grid: args.grid,
         seed: args.seed.unwrap_or(0),
         replay: replay.as_ref().map(|v| (v, plan_file.as_str())),

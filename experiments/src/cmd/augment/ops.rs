@@ -7,8 +7,7 @@
 //! `--angles`). With every flag of an op given, the plan no longer depends on `--seed`.
 
 use anyhow::{bail, Context, Result};
-use frnet::data::DatasetKind;
-use mixing::instance_copy::{KITTI_CLASSES, NUSCENES_CLASSES};
+use frnet::data::DatasetProfile;
 use mixing::{
     Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Mixer, Paste, PolarMix,
     RangeInterp, Rotate, Scale, Scan, Sector, Transform, Translate,
@@ -22,7 +21,8 @@ use crate::cmd::{require_positive, GridSize};
 
 /// What an op runs with besides its flags.
 pub struct Setup<'a> {
-    pub kind: DatasetKind,
+    /// The dataset's grids, ignore id and default classes.
+    pub profile: DatasetProfile,
     /// `--grid`, when given.
     pub grid: Option<GridSize>,
     pub seed: u64,
@@ -37,67 +37,30 @@ pub struct Outcome {
     pub view: GridSpec,
 }
 
-/// The range grid of RangeInterpolation per dataset (H, W): the authors' KITTI 64×2048 and
-/// nuScenes 32×1920; SemanticPOSS 40×1920 is our choice (one row per beam, nuScenes' width).
-pub fn range_grid(kind: DatasetKind) -> (usize, usize) {
-    match kind {
-        DatasetKind::SemanticKitti | DatasetKind::ScribbleKitti => (64, 2048),
-        DatasetKind::NuScenes => (32, 1920),
-        DatasetKind::SemanticPoss => (40, 1920),
-    }
-}
-
-/// PolarMix's pasted classes on nuScenes: the vehicle and human thing classes (bicycle, bus,
-/// car, construction_vehicle, motorcycle, pedestrian, trailer, truck).
-pub const NUSCENES_POLAR_CLASSES: [u32; 8] = [1, 2, 3, 4, 5, 6, 8, 9];
-/// PolarMix's pasted classes on SemanticPOSS (our choice, no published config): its movable
-/// things person, rider, car and bike, as KITTI's 0..=7 are vehicles and humans.
-pub const POSS_POLAR_CLASSES: [u32; 4] = [0, 1, 2, 11];
-/// InstanceCopy's classes on SemanticPOSS (our choice, no published config), KITTI's rule of
-/// rare things and thin objects: person, rider, trunk, traffic-sign, pole, trashcan,
-/// cone/stone, bike; not car (common) nor plants, building, fence, ground (stuff).
-pub const POSS_INSTANCE_CLASSES: [u32; 8] = [0, 1, 3, 5, 6, 7, 9, 11];
-
-fn polar_classes(kind: DatasetKind) -> Vec<u32> {
-    match kind {
-        DatasetKind::SemanticKitti | DatasetKind::ScribbleKitti => (0..=7).collect(),
-        DatasetKind::NuScenes => NUSCENES_POLAR_CLASSES.to_vec(),
-        DatasetKind::SemanticPoss => POSS_POLAR_CLASSES.to_vec(),
-    }
-}
-
-/// InstanceCopy's classes per dataset: the authors' KITTI and nuScenes lists, our POSS one.
-pub fn instance_classes(kind: DatasetKind) -> Vec<u32> {
-    match kind {
-        DatasetKind::SemanticKitti | DatasetKind::ScribbleKitti => KITTI_CLASSES.to_vec(),
-        DatasetKind::NuScenes => NUSCENES_CLASSES.to_vec(),
-        DatasetKind::SemanticPoss => POSS_INSTANCE_CLASSES.to_vec(),
-    }
-}
-
 impl Setup<'_> {
-    fn spec(&self, (h, w): (usize, usize)) -> GridSpec {
-        let (h, w) = self.grid.map_or((h, w), |g| (g.height, g.width));
-        GridSpec::new(&self.kind.sensor(), h, w)
+    /// `--grid` over the sensor's FOV, else the dataset's `grid`.
+    fn spec(&self, grid: GridSpec) -> GridSpec {
+        self.grid.map_or(grid, |g| GridSpec::new(&self.profile.sensor, g.height, g.width))
     }
 
     /// The frustum grid: `--grid` or the dataset's, over its sensor's FOV.
     pub fn frustum_spec(&self) -> GridSpec {
-        self.spec(self.kind.default_grid())
+        self.spec(self.profile.frustum_grid)
     }
 
     fn range_spec(&self) -> GridSpec {
-        self.spec(range_grid(self.kind))
+        self.spec(self.profile.range_grid)
     }
 
-    fn classes(&self, given: &Option<Vec<u32>>, default: Vec<u32>) -> Result<Vec<u32>> {
-        let Some(ids) = given else { return Ok(default) };
-        let c = self.kind.label_map().num_classes() as u32;
+    fn classes(&self, given: &Option<Vec<u32>>, default: &[u32]) -> Result<Vec<u32>> {
+        let Some(ids) = given else { return Ok(default.to_vec()) };
+        let kind = self.profile.kind;
+        let c = kind.label_map().num_classes() as u32;
         if ids.is_empty() {
             bail!("--classes needs at least one training id");
         }
         if let Some(bad) = ids.iter().find(|&&t| t >= c) {
-            bail!("--classes: {bad} is not a training id of {} (0..={})", self.kind, c - 1);
+            bail!("--classes: {bad} is not a training id of {kind} (0..={})", c - 1);
         }
         Ok(ids.clone())
     }
@@ -197,7 +160,7 @@ pub fn execute(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: Option<&Scan>) -> Re
                 window: f.window.unwrap_or(base.window),
                 min_valid,
                 threshold,
-                ignore_label: s.kind.label_map().ignore_index(),
+                ignore_label: s.profile.ignore_index,
                 wrap_columns: f.wrap_columns,
             };
             let (plan, scan) = s.run(op, |r| t.sample(r, a), |_| {}, |p| t.apply(p, a))?;
@@ -237,7 +200,7 @@ fn mix(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: &Scan) -> Result<Outcome> {
             done((plan, scan), view)
         }
         Op::LaserMix => {
-            let sensor = s.kind.sensor();
+            let sensor = s.profile.sensor;
             let mut m = LaserMix {
                 fov_up_deg: sensor.fov_up_deg,
                 fov_down_deg: sensor.fov_down_deg,
@@ -250,7 +213,7 @@ fn mix(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: &Scan) -> Result<Outcome> {
         }
         Op::PolarMix => {
             let mut m =
-                PolarMix { classes: s.classes(&f.classes, polar_classes(s.kind))?, ..PolarMix::default() };
+                PolarMix { classes: s.classes(&f.classes, s.profile.polar_classes)?, ..PolarMix::default() };
             let sector = match (f.swap_start, f.swap_end) {
                 (Some(start), Some(end)) => {
                     finite("--swap-start", start as f64)?;
@@ -296,7 +259,7 @@ fn mix(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: &Scan) -> Result<Outcome> {
             done(s.run(op, |r| m.sample(r, a, b), adjust, |p| m.apply(p, a, b))?, s.frustum_spec())
         }
         Op::InstanceCopy => {
-            let m = InstanceCopy { classes: s.classes(&f.classes, instance_classes(s.kind))? };
+            let m = InstanceCopy { classes: s.classes(&f.classes, s.profile.instance_classes)? };
             done(s.run(op, |r| m.sample(r, a, b), |_| {}, |p| m.apply(p, a, b))?, s.frustum_spec())
         }
         _ => unreachable!("{op} is not a mixer"),
@@ -306,28 +269,16 @@ fn mix(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: &Scan) -> Result<Outcome> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use frnet::data::DatasetKind;
 
-    #[test]
-    fn poss_class_choices_name_the_classes_they_mean() {
-        let map = DatasetKind::SemanticPoss.label_map();
-        let names = |ids: &[u32]| ids.iter().map(|&t| map.class_name(t)).collect::<Vec<_>>().join(",");
-        assert_eq!(names(&POSS_POLAR_CLASSES), "person,rider,car,bike");
-        assert_eq!(
-            names(&POSS_INSTANCE_CLASSES),
-            "person,rider,trunk,traffic-sign,pole,trashcan,cone/stone,bike"
-        );
-        let nu = DatasetKind::NuScenes.label_map();
-        let nu_names: Vec<&str> = NUSCENES_POLAR_CLASSES.iter().map(|&t| nu.class_name(t)).collect();
-        assert_eq!(
-            nu_names,
-            ["bicycle", "bus", "car", "construction_vehicle", "motorcycle", "pedestrian", "trailer", "truck"]
-        );
+    fn setup_of(kind: DatasetKind) -> Setup<'static> {
+        Setup { profile: DatasetProfile::of(kind), grid: None, seed: 0, replay: None }
     }
 
     #[test]
     fn given_flags_fix_a_global_plan() {
         let a = Scan::from_xyzi(vec![[1.0, 2.0, 3.0, 0.5]]);
-        let setup = |seed| Setup { kind: DatasetKind::SemanticKitti, grid: None, seed, replay: None };
+        let setup = |seed| Setup { seed, ..setup_of(DatasetKind::SemanticKitti) };
         let f = OpFlags { flip_x: Some(true), flip_y: Some(false), ..OpFlags::default() };
         for seed in 0..8 {
             let out = execute(Op::Flip, &f, &setup(seed), &a, None).unwrap();
@@ -349,15 +300,20 @@ mod tests {
         assert!(format!("{e:#}").starts_with("--plan p.json: not a scale plan"), "{e:#}");
     }
 
+    /// The grids are the profile's; `--grid` replaces the size, over the sensor's FOV.
     #[test]
-    fn range_grids_per_dataset() {
-        assert_eq!(range_grid(DatasetKind::SemanticKitti), (64, 2048));
-        assert_eq!(range_grid(DatasetKind::NuScenes), (32, 1920));
-        assert_eq!(range_grid(DatasetKind::SemanticPoss), (40, 1920));
-        let s = Setup { kind: DatasetKind::NuScenes, grid: None, seed: 0, replay: None };
-        let g = s.range_spec();
+    fn grids_follow_the_profile_and_grid_flag() {
+        for kind in DatasetKind::ALL {
+            let p = DatasetProfile::of(kind);
+            assert_eq!(
+                (setup_of(kind).frustum_spec(), setup_of(kind).range_spec()),
+                (p.frustum_grid, p.range_grid)
+            );
+        }
+        let g = setup_of(DatasetKind::NuScenes).range_spec();
         assert_eq!((g.height, g.width, g.fov_up_deg, g.fov_down_deg), (32, 1920, 10.0, -30.0));
-        let s = Setup { grid: Some(GridSize { height: 8, width: 16 }), ..s };
-        assert_eq!((s.frustum_spec().height, s.frustum_spec().width), (8, 16));
+        let s = Setup { grid: Some(GridSize { height: 8, width: 16 }), ..setup_of(DatasetKind::NuScenes) };
+        let (f, r) = (s.frustum_spec(), s.range_spec());
+        assert_eq!((f.height, f.width, r.height, r.width, r.fov_down_deg), (8, 16, 8, 16, -30.0));
     }
 }

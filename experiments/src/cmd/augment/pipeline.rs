@@ -6,27 +6,26 @@
 //! `--plan` replays only with the same `--other` list; it goes through `Pipeline::apply`, which
 //! also checks that the plan's steps are this pipeline's steps.
 //!
-//! Presets follow `--dataset`: `authors-train` and `authors-test` are
-//! `PipelineConfig::authors_train_kitti` / `authors_train_nuscenes` and `authors_test_kitti` /
-//! `authors_test_nuscenes`. SemanticPOSS has no published pipeline; it gets the KITTI one moved
-//! to POSS (our choice, as for `--op`): its frustum grid 40×480 and range grid 40×1920 over the
-//! POSS sensor's FOV, its ignore id, and our InstanceCopy classes
-//! ([`ops::POSS_INSTANCE_CLASSES`]). `lasermix-view` holds nothing dataset-specific. A TOML
-//! file's steps keep their own values (the ops' defaults are KITTI's grids and ignore id 19).
+//! Presets are training's own (`frnet::train::preset_pipeline`) for `--dataset`'s profile, the
+//! paper's model (`ModelConfig::frnet`) and the default `[augment]`: `authors-train` is what
+//! training runs with the `frnet` preset (`PipelineConfig::authors_train_kitti` /
+//! `_nuscenes`; on SemanticPOSS the KITTI steps on POSS's grids, ignore id and our
+//! InstanceCopy classes), `authors-test` and `none` RangeInterpolation alone, `global` the
+//! mean teacher's view then RangeInterpolation, `lasermix-view` that view alone. A TOML file's
+//! steps keep their own values (the ops' defaults are KITTI's grids and ignore id 19).
 
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
-use frnet::data::DatasetKind;
-use mixing::{GridSpec, Op as StepOp, Pipeline, PipelineConfig, PipelinePlan, StepPlan};
+use frnet::data::{DatasetKind, DatasetProfile};
+use frnet::model::ModelConfig;
+use frnet::train::{preset_pipeline, AugmentConfig, PIPELINE_PRESETS};
+use mixing::{GridSpec, Pipeline, PipelineConfig, PipelinePlan, StepPlan};
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::ops::{self, Outcome};
+use super::ops::Outcome;
 use super::{check_common, dataset_kind, finish, load_inputs, read_plan, Args};
-
-/// The names `--pipeline` takes for presets instead of a file.
-pub const PRESETS: [&str; 3] = ["authors-train", "authors-test", "lasermix-view"];
 
 /// Runs `--pipeline SPEC` (a preset name or a TOML file).
 pub(super) fn run(args: &Args, spec: &Path) -> Result<()> {
@@ -80,8 +79,8 @@ pub(super) fn run(args: &Args, spec: &Path) -> Result<()> {
         }
     };
     scan.validate().with_context(|| format!("{name} produced an invalid scan"))?;
-    let (h, w) = args.grid.map_or(kind.default_grid(), |g| (g.height, g.width));
-    let view = GridSpec::new(&kind.sensor(), h, w);
+    let profile = DatasetProfile::of(kind);
+    let view = args.grid.map_or(profile.frustum_grid, |g| GridSpec::new(&profile.sensor, g.height, g.width));
     let steps = steps_text(&plan);
     let plan = serde_json::to_value(&plan).context("serialising the plan")?;
     let label = spec.display().to_string();
@@ -91,50 +90,25 @@ pub(super) fn run(args: &Args, spec: &Path) -> Result<()> {
 /// The config `--pipeline` names and how errors name it: the file's path, or
 /// `--pipeline PRESET`.
 fn resolve(spec: &Path, kind: DatasetKind) -> Result<(String, PipelineConfig)> {
-    if let Some(config) = spec.to_str().and_then(|name| preset(name, kind)) {
-        return Ok((format!("--pipeline {}", spec.display()), config));
+    let name = format!("--pipeline {}", spec.display());
+    if let Some(p) = spec.to_str() {
+        if let Some(config) = preset(p, kind).map_err(|e| anyhow!("{name}: {e}"))? {
+            return Ok((name, config));
+        }
     }
     let file = spec.display();
     if !spec.exists() && spec.extension().is_none() {
-        bail!("--pipeline {file}: no such file, nor a preset ({})", PRESETS.join(", "));
+        bail!("--pipeline {file}: no such file, nor a preset ({})", PIPELINE_PRESETS.join(", "));
     }
     let text = std::fs::read_to_string(spec).with_context(|| format!("--pipeline {file}"))?;
     let config = parse_toml(&text).map_err(|e| anyhow!("{file}: {e}"))?;
     Ok((file.to_string(), config))
 }
 
-/// The preset `name` for `kind` (module docs), or `None` for a name that is none.
-pub fn preset(name: &str, kind: DatasetKind) -> Option<PipelineConfig> {
-    use DatasetKind::*;
-    Some(match (name, kind) {
-        ("authors-train", SemanticKitti | ScribbleKitti) => PipelineConfig::authors_train_kitti(),
-        ("authors-train", NuScenes) => PipelineConfig::authors_train_nuscenes(),
-        ("authors-train", SemanticPoss) => moved_to(PipelineConfig::authors_train_kitti(), kind),
-        ("authors-test", SemanticKitti | ScribbleKitti) => PipelineConfig::authors_test_kitti(),
-        ("authors-test", NuScenes) => PipelineConfig::authors_test_nuscenes(),
-        ("authors-test", SemanticPoss) => moved_to(PipelineConfig::authors_test_kitti(), kind),
-        ("lasermix-view", _) => PipelineConfig::lasermix_view(),
-        _ => return None,
-    })
-}
-
-/// A pipeline with its dataset-specific values replaced by `kind`'s: the frustum and range
-/// grids over its sensor's FOV, the ignore id and InstanceCopy's classes.
-fn moved_to(mut config: PipelineConfig, kind: DatasetKind) -> PipelineConfig {
-    let sensor = kind.sensor();
-    let ((fh, fw), (rh, rw)) = (kind.default_grid(), ops::range_grid(kind));
-    for step in &mut config.steps {
-        match &mut step.op {
-            StepOp::FrustumMix(m) => m.grid = GridSpec::new(&sensor, fh, fw),
-            StepOp::InstanceCopy(m) => m.classes = ops::instance_classes(kind),
-            StepOp::RangeInterp(r) => {
-                r.grid = GridSpec::new(&sensor, rh, rw);
-                r.ignore_label = kind.label_map().ignore_index();
-            }
-            _ => {}
-        }
-    }
-    config
+/// The preset `name` for `kind` (module docs): training's, for the paper's model; `None` for
+/// a name that is none.
+fn preset(name: &str, kind: DatasetKind) -> Result<Option<PipelineConfig>, String> {
+    preset_pipeline(name, &DatasetProfile::of(kind), &ModelConfig::frnet(kind), &AugmentConfig::default())
 }
 
 /// A `PipelineConfig` from TOML text. A parse error comes on one line, as
@@ -211,35 +185,32 @@ mod tests {
     #[test]
     fn presets_follow_the_dataset() {
         use DatasetKind::*;
-        assert_eq!(preset("authors-train", SemanticKitti), Some(PipelineConfig::authors_train_kitti()));
-        assert_eq!(preset("authors-test", NuScenes), Some(PipelineConfig::authors_test_nuscenes()));
-        assert_eq!(preset("lasermix-view", SemanticPoss), Some(PipelineConfig::lasermix_view()));
-        assert_eq!(preset("authors_train", SemanticKitti), None);
-        // Moving the KITTI pipeline to nuScenes gives the authors' nuScenes one: `moved_to`
-        // replaces exactly the dataset-specific values.
-        let kitti = PipelineConfig::authors_train_kitti();
-        assert_eq!(moved_to(kitti.clone(), NuScenes), PipelineConfig::authors_train_nuscenes());
-        assert_eq!(moved_to(kitti.clone(), SemanticKitti), kitti);
-        let test = PipelineConfig::authors_test_kitti();
-        assert_eq!(moved_to(test, NuScenes), PipelineConfig::authors_test_nuscenes());
-        // POSS: its grids, ignore id 14 and our classes.
-        let poss = preset("authors-train", SemanticPoss).unwrap();
-        Pipeline::new(poss.clone()).unwrap();
-        assert_eq!(SemanticPoss.label_map().ignore_index(), 13);
-        let sensor = SemanticPoss.sensor();
-        let mut moved = 0;
-        for step in &poss.steps {
-            moved += 1;
-            match &step.op {
-                StepOp::FrustumMix(m) => assert_eq!(m.grid, GridSpec::new(&sensor, 40, 480)),
-                StepOp::InstanceCopy(m) => assert_eq!(m.classes, ops::POSS_INSTANCE_CLASSES),
-                StepOp::RangeInterp(r) => {
-                    assert_eq!((r.grid, r.ignore_label), (GridSpec::new(&sensor, 40, 1920), 13))
-                }
-                _ => moved -= 1,
+        let p = |name, kind| preset(name, kind).unwrap();
+        assert_eq!(p("authors-train", SemanticKitti), Some(PipelineConfig::authors_train_kitti()));
+        assert_eq!(p("authors-test", NuScenes), Some(PipelineConfig::authors_test_nuscenes()));
+        assert_eq!(p("lasermix-view", SemanticPoss), Some(PipelineConfig::lasermix_view()));
+        assert_eq!(p("authors_train", SemanticKitti), None);
+        // POSS keeps InstanceCopy, with our classes, as training does.
+        let poss = p("authors-train", SemanticPoss).unwrap();
+        let copy = poss.steps.iter().find_map(|s| match &s.op {
+            mixing::Op::InstanceCopy(m) => Some(m.classes.clone()),
+            _ => None,
+        });
+        assert_eq!(copy.as_deref(), Some(DatasetProfile::of(SemanticPoss).instance_classes));
+    }
+
+    /// `augment --pipeline NAME` shows what training runs with the `frnet` preset and the
+    /// default `[augment]` (`train = NAME`), on every dataset.
+    #[test]
+    fn presets_are_what_training_runs() {
+        for kind in DatasetKind::ALL {
+            for name in ["authors-train", "global", "none"] {
+                let (_, config) = resolve(Path::new(name), kind).unwrap();
+                let aug = AugmentConfig { train: name.into(), ..AugmentConfig::default() };
+                let train = frnet::train::train_pipeline(&aug, kind, &ModelConfig::frnet(kind)).unwrap();
+                assert_eq!(&config, train.config(), "{name} on {kind}");
             }
         }
-        assert_eq!((moved, poss.steps.len()), (3, 7));
     }
 
     #[test]
