@@ -261,20 +261,12 @@ impl<S> TrainConfig<S> {
     }
 
     /// The document with the sensor of a synthetic non-KITTI profile filled in (unless the file
-    /// sets them): its fov in the model grid, and RangeInterpolation on its own beams and fov
-    /// at the width of the real dataset of that sensor (nuScenes 32×1920; POSS 40×1920, our
-    /// choice as for real POSS). Synthetic data is written in the KITTI layout, so without this
-    /// the dataset kind's sensor would be used.
+    /// sets them; [`crate::data::DatasetProfile::apply_to_run`]): its fov in the model grid, and
+    /// RangeInterpolation on its own beams and fov. Synthetic data is written in the KITTI
+    /// layout, so without this the dataset kind's sensor would be used.
     pub fn resolved(mut self) -> Result<Self, String> {
-        if let Some(p) = self.dataset.synthetic.filter(|p| *p != crate::synth::Profile::Kitti64) {
-            let sensor = p.sensor();
-            self.augment.interp_grid.get_or_insert(mixing::GridSpec::new(&sensor, sensor.beams, 1920));
-            let grid =
-                self.model.overrides.entry("grid").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            let grid = grid.as_table_mut().ok_or("model.overrides.grid: expected a table")?;
-            for (k, v) in [("fov_up_deg", sensor.fov_up_deg), ("fov_down_deg", sensor.fov_down_deg)] {
-                grid.entry(k).or_insert(toml::Value::Float(v as f64));
-            }
+        if let Some(p) = self.dataset.synthetic {
+            crate::data::DatasetProfile::synthetic(p).apply_to_run(&mut self.model, &mut self.augment)?;
         }
         Ok(self)
     }

@@ -8,6 +8,7 @@ mod dataset_spec;
 mod events;
 mod objective;
 pub mod policy;
+mod presets;
 mod supervised;
 mod train_loop;
 
@@ -24,5 +25,6 @@ pub use data::{
 pub use dataset_spec::{DatasetSpec, SynthSource};
 pub use events::{EvalScores, Event, Observer, RunInfo, SemiParts, EVENTS_SCHEMA};
 pub use objective::{frnet_loss, LossParts};
+pub use presets::{preset_pipeline, PIPELINE_PRESETS};
 pub use supervised::{open_val, SupervisedStep, TrainError, Trainer};
 pub use train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};
