@@ -21,6 +21,7 @@ pub mod alloc;
 pub mod batch;
 pub mod bench;
 pub mod checkpoint;
+pub mod config_error;
 pub mod data;
 pub mod eval;
 pub mod kernels;

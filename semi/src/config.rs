@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use frnet::config_error::ConfigError;
 use frnet::train::TrainConfig;
 
 use serde::{Deserialize, Serialize};
@@ -77,26 +78,29 @@ impl Default for SemiConfig {
 
 impl SemiConfig {
     /// Range checks; errors name the key (`semi.fraction: ...`).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let f = self.fraction;
         if !(f > 0.0 && f <= 1.0) {
-            return Err(format!("semi.fraction: {f} is not in (0, 1]"));
+            return Err(ConfigError::key("semi.fraction", format!("{f} is not in (0, 1]")));
         }
         let t = self.threshold;
         if !(0.0..=1.0).contains(&t) {
-            return Err(format!("semi.threshold: {t} is not in [0, 1]"));
+            return Err(ConfigError::key("semi.threshold", format!("{t} is not in [0, 1]")));
         }
         for (key, w) in [("consistency_weight", self.consistency_weight), ("mix_weight", self.mix_weight)] {
             if !w.is_finite() || w < 0.0 {
-                return Err(format!("semi.{key}: {w} is not a finite non-negative weight"));
+                return Err(ConfigError::key(
+                    format!("semi.{key}"),
+                    format!("{w} is not a finite non-negative weight"),
+                ));
             }
         }
         let m = self.ema_momentum;
         if !(0.0..=1.0).contains(&m) {
-            return Err(format!("semi.ema_momentum: {m} is not in [0, 1]"));
+            return Err(ConfigError::key("semi.ema_momentum", format!("{m} is not in [0, 1]")));
         }
         if self.unlabeled_ratio == 0 {
-            return Err("semi.unlabeled_ratio: must be at least 1".into());
+            return Err(ConfigError::key("semi.unlabeled_ratio", "must be at least 1"));
         }
         Ok(())
     }

@@ -34,8 +34,8 @@ pub use mixing;
 /// A semi-supervised run failure, one line naming what and where.
 #[derive(Debug, thiserror::Error)]
 pub enum SemiError {
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] frnet::config_error::ConfigError),
     #[error("{path}: {what}")]
     File { path: std::path::PathBuf, what: String },
     #[error(transparent)]

@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use frnet::config_error::ConfigError;
 use frnet::data::Split;
 use frnet::model::{Frnet, ModelConfig};
 use frnet::train::{Observer, RunOutcome, ScanSet, SupervisedStep, TrainError, TrainLoop, TrainStep};
@@ -47,10 +48,8 @@ impl SemiRun {
         };
         let labeled = split.labeled_set(&train);
         if labeled.is_empty() || !labeled.labelled() {
-            return Err(SemiError::Config(format!(
-                "semi: the labeled split needs scans with labels (under {})",
-                data.root.display()
-            )));
+            let why = format!("the labeled split needs scans with labels (under {})", data.root.display());
+            return Err(SemiError::Config(ConfigError::key("semi", why)));
         }
         let steps: Box<dyn TrainStep> = if semi.mixer == MixerKind::None {
             Box::new(SupervisedStep::new(&cfg, &model_cfg, labeled)?)
@@ -63,7 +62,8 @@ impl SemiRun {
         } else {
             let val = ScanSet::open(&data, Split::Val).map_err(TrainError::from)?;
             if val.is_empty() || !val.labelled() {
-                return Err(SemiError::Config("data: the validation split needs scans with labels".into()));
+                let why = "the validation split needs scans with labels";
+                return Err(SemiError::Config(ConfigError::key("dataset", why)));
             }
             Some(val)
         };
@@ -86,17 +86,16 @@ impl SemiRun {
             } else {
                 ("semi.fraction", semi.fraction.to_string())
             };
-            return Err(SemiError::Config(format!(
-                "{key}: {value} leaves no unlabeled scans for mixer {}",
-                semi.mixer.name()
-            )));
+            let why = format!("{value} leaves no unlabeled scans for mixer {}", semi.mixer.name());
+            return Err(SemiError::Config(ConfigError::key(key, why)));
         }
         if model_cfg.predicts_pixels() {
-            return Err(SemiError::Config(format!(
-                "model.preset: {} has no point head to pseudo-label with (semi.mixer = {})",
+            let why = format!(
+                "{} has no point head to pseudo-label with (semi.mixer = {})",
                 cfg.model.preset,
                 semi.mixer.name()
-            )));
+            );
+            return Err(SemiError::Config(ConfigError::key("model.preset", why)));
         }
         Ok(())
     }

@@ -1,6 +1,7 @@
 //! Label splits: which training scans keep their labels. Sampled uniformly by a seed (LaserMix's
 //! "uniform split") and written as plain list files so a split can be inspected and shared.
 
+use frnet::config_error::ConfigError;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -25,10 +26,16 @@ impl LabelSplit {
     /// `round(fraction · n)` scans (at least 1) chosen uniformly without replacement by `seed`.
     pub fn uniform(n: usize, fraction: f64, seed: u64) -> Result<Self, SemiError> {
         if !(fraction > 0.0 && fraction <= 1.0) {
-            return Err(SemiError::Config(format!("semi.fraction: {fraction} is not in (0, 1]")));
+            return Err(SemiError::Config(ConfigError::key(
+                "semi.fraction",
+                format!("{fraction} is not in (0, 1]"),
+            )));
         }
         if n == 0 {
-            return Err(SemiError::Config("semi: the training split has no scans to split".into()));
+            return Err(SemiError::Config(ConfigError::key(
+                "semi",
+                "the training split has no scans to split",
+            )));
         }
         let k = ((fraction * n as f64).round() as usize).clamp(1, n);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

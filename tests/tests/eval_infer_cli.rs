@@ -8,12 +8,11 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use candle_core::{DType, Device};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::Device;
 use e2e::{count, run, run_fails, run_json, s, text};
 use frnet::checkpoint::{save_checkpoint, CheckpointMeta};
 use frnet::data::{DatasetKind, LabelMap};
-use frnet::model::{init, Frnet, ModelConfig};
+use frnet::model::ModelConfig;
 use serde_json::Value;
 
 /// The shared inputs: a synthetic root (sequence 00, scans 000000 and 000001) and checkpoints.
@@ -25,9 +24,7 @@ struct Fixture {
 
 /// Saves `cfg` with seeded weights (no training) as a checkpoint at `dir`.
 fn save_model(dir: &Path, cfg: &ModelConfig, seed: u64) {
-    let vm = VarMap::new();
-    Frnet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), cfg).unwrap();
-    init::initialise(&vm, seed).unwrap();
+    let (vm, _) = frnet::model::build_model(cfg, Some(seed), &Device::Cpu).unwrap();
     let meta = CheckpointMeta {
         step: 0,
         total_steps: 0,

@@ -272,7 +272,6 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     let set = scan_set(&args, kind)?;
     let bar = progress::bar(set.len() as u64, "eval", quiet);
     let report = evaluate(&plan.predictor(), &set, |done| bar.set_position(done as u64))
-        .map_err(anyhow::Error::msg)
         .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
     bar.finish_and_clear();
     let map = kind.label_map();

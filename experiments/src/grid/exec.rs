@@ -48,9 +48,9 @@ impl Progress {
 /// the pending cells run (with the bars not yet drawn).
 pub trait Executor {
     fn validate(&self, cell: &Cell) -> Result<(), String> {
-        let run = semi_run_config(&cell.cfg, 0, PathBuf::new()).resolved()?;
-        run.validate()?;
-        run.semi.unwrap_or_default().validate()
+        let run = semi_run_config(&cell.cfg, 0, PathBuf::new()).resolved().map_err(|e| e.to_string())?;
+        run.validate().map_err(|e| e.to_string())?;
+        run.semi.unwrap_or_default().validate().map_err(|e| e.to_string())
     }
 
     fn prepare(&mut self, _pending: &[CellPlan]) -> Result<(), String> {
@@ -82,7 +82,7 @@ pub fn generate_synthetic<'a>(
 ) -> Result<(), String> {
     let mut done: Vec<PathBuf> = Vec::new();
     for run in runs {
-        if let Some(s) = run.dataset.synth()? {
+        if let Some(s) = run.dataset.synth().map_err(|e| e.to_string())? {
             if !done.contains(&s.dir) {
                 crate::cmd::synth::generate(&s.cfg, &s.dir, false, quiet).map_err(|e| format!("{e:#}"))?;
                 done.push(s.dir);

@@ -419,7 +419,7 @@ fraction = 0.5
         // Top-level keys before the first table, tables after the run file's.
         let doc = if text.starts_with('[') { format!("{run}{text}") } else { format!("{text}{run}") };
         plan(&doc, &[]).unwrap_or_else(|e| panic!("{key}: a grid key refused by the grid: {e}"));
-        let e = semi::SemiRunConfig::from_toml(&doc, "run.toml").unwrap_err();
+        let e = semi::SemiRunConfig::from_toml(&doc, "run.toml").unwrap_err().to_string();
         assert!(e.contains(key) && e.contains("unknown field"), "{key}: {e}");
     }
 }

@@ -9,4 +9,4 @@ mod predict;
 mod tests;
 
 pub use load::{load_model, LoadedModel};
-pub use predict::{evaluate, EvalReport, Prediction, Predictor};
+pub use predict::{evaluate, EvalError, EvalReport, Prediction, Predictor};

@@ -9,10 +9,29 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::batch::Batch;
-use crate::knn::knn_postprocess;
-use crate::metrics::{ConfusionMatrix, SegReport};
+use crate::data::DataError;
+use crate::knn::{knn_postprocess, KnnError};
+use crate::metrics::{ConfusionMatrix, MetricsError, SegReport};
 use crate::model::Frnet;
 use crate::train::{EvalConfig, ScanSet};
+
+/// Why a prediction or an evaluation failed, its source kept.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error("{}: no labels to score against", .0.display())]
+    NoLabels(std::path::PathBuf),
+    /// RangeInterpolation or a TTA view.
+    #[error(transparent)]
+    Augment(#[from] mixing::Error),
+    #[error(transparent)]
+    Model(#[from] candle_core::Error),
+    #[error(transparent)]
+    Knn(#[from] KnnError),
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+}
 
 /// What a model predicts for one scan.
 #[derive(Debug, Clone)]
@@ -50,17 +69,17 @@ fn argmax_skip(row: &[f32], skip: usize) -> u32 {
 
 /// The TTA views (design §6): no flip, negate x, negate y, both; each with a fresh random
 /// rotation, scale and translation in the training ranges.
-fn tta_views(scan: &Scan, rng: &mut ChaCha8Rng) -> Result<Vec<Scan>, String> {
+fn tta_views(scan: &Scan, rng: &mut ChaCha8Rng) -> Result<Vec<Scan>, EvalError> {
     let flips = [(false, false), (true, false), (false, true), (true, true)];
     let rot = Rotate { range: [-std::f64::consts::PI, std::f64::consts::PI] };
     let scale = Scale { range: [0.95, 1.05] };
     let shift = Translate { std: [0.1; 3] };
     let mut views = Vec::new();
     for (x, y) in flips {
-        let mut v = Flip::default().apply(&FlipPlan { x, y }, scan).map_err(|e| e.to_string())?;
-        v = rot.run(rng, &v).map_err(|e| e.to_string())?.1;
-        v = scale.run(rng, &v).map_err(|e| e.to_string())?.1;
-        v = shift.run(rng, &v).map_err(|e| e.to_string())?.1;
+        let mut v = Flip::default().apply(&FlipPlan { x, y }, scan)?;
+        v = rot.run(rng, &v)?.1;
+        v = scale.run(rng, &v)?.1;
+        v = shift.run(rng, &v)?.1;
         views.push(v);
     }
     Ok(views)
@@ -69,12 +88,12 @@ fn tta_views(scan: &Scan, rng: &mut ChaCha8Rng) -> Result<Vec<Scan>, String> {
 impl Predictor<'_> {
     /// Predicts `scan` (labels, if any, in training ids: they only feed the 2D target).
     /// `seed_index` keys the TTA draws, so a scan's prediction does not depend on its position.
-    pub fn predict(&self, scan: &Scan, seed_index: u64) -> Result<Prediction, String> {
+    pub fn predict(&self, scan: &Scan, seed_index: u64) -> Result<Prediction, EvalError> {
         let cfg = &self.model.cfg;
         let ignore = cfg.ignore_index as usize;
         let k = cfg.num_classes;
         let input = match &self.interp {
-            Some(ri) => ri.run(&mut ChaCha8Rng::seed_from_u64(0), scan).map_err(|e| e.to_string())?.1,
+            Some(ri) => ri.run(&mut ChaCha8Rng::seed_from_u64(0), scan)?.1,
             None => scan.clone(),
         };
         let originals = input.original_indices();
@@ -85,23 +104,21 @@ impl Predictor<'_> {
         } else {
             vec![input.clone()]
         };
-        let err = |e: candle_core::Error| e.to_string();
         let mut probs = vec![0f32; input.len() * k];
         let mut nearest = None;
         let mut pixels = None;
         let mut knn_labels = None;
         for view in &views {
-            let batch = Batch::new(std::slice::from_ref(view), cfg, &self.device).map_err(err)?;
-            let logits = self.model.predict_logits(&batch).map_err(err)?;
+            let batch = Batch::new(std::slice::from_ref(view), cfg, &self.device)?;
+            let logits = self.model.predict_logits(&batch)?;
             let per_point: Tensor = if cfg.predicts_pixels() {
                 // [1, K, H, W] → per-pixel softmax → each point reads its pixel.
-                let p = candle_nn::ops::softmax(&logits, 1).map_err(err)?;
-                let (_, _, h, w) = p.dims4().map_err(err)?;
-                let rows =
-                    p.squeeze(0).and_then(|t| t.reshape((k, h * w))).and_then(|t| t.t()).map_err(err)?;
-                let rows = rows.contiguous().map_err(err)?;
+                let p = candle_nn::ops::softmax(&logits, 1)?;
+                let (_, _, h, w) = p.dims4()?;
+                let rows = p.squeeze(0).and_then(|t| t.reshape((k, h * w))).and_then(|t| t.t())?;
+                let rows = rows.contiguous()?;
                 if !self.eval.tta {
-                    let flat: Vec<Vec<f32>> = rows.to_vec2().map_err(err)?;
+                    let flat: Vec<Vec<f32>> = rows.to_vec2()?;
                     let pix_class: Vec<u32> = flat.iter().map(|r| argmax_skip(r, ignore)).collect();
                     let (knn, near) = self.knn(view, &batch, &pix_class, h, w)?;
                     knn_labels = Some(knn);
@@ -109,11 +126,11 @@ impl Predictor<'_> {
                     let target = batch.pixel_labels().unwrap_or_else(|| vec![cfg.ignore_index; h * w]);
                     pixels = Some((pix_class, target));
                 }
-                rows.index_select(batch.cells(1).point_pixel_tensor(), 0).map_err(err)?
+                rows.index_select(batch.cells(1).point_pixel_tensor(), 0)?
             } else {
-                candle_nn::ops::softmax(&logits, D::Minus1).map_err(err)?
+                candle_nn::ops::softmax(&logits, D::Minus1)?
             };
-            let v: Vec<f32> = per_point.flatten_all().and_then(|t| t.to_vec1()).map_err(err)?;
+            let v: Vec<f32> = per_point.flatten_all().and_then(|t| t.to_vec1())?;
             for (a, b) in probs.iter_mut().zip(v) {
                 *a += b;
             }
@@ -134,9 +151,9 @@ impl Predictor<'_> {
         pix_class: &[u32],
         h: usize,
         w: usize,
-    ) -> Result<(Vec<u32>, Vec<u32>), String> {
+    ) -> Result<(Vec<u32>, Vec<u32>), EvalError> {
         let cfg = &self.model.cfg;
-        let grid = cfg.grid.grid().map_err(|e| e.to_string())?;
+        let grid = cfg.grid.grid()?;
         // The batch already projected the view (eq. 1); its cells give the range image.
         let cells: Vec<Cell> =
             batch.rows.iter().zip(&batch.cols).map(|(&row, &col)| Cell { row, col }).collect();
@@ -154,8 +171,7 @@ impl Predictor<'_> {
             &batch.ranges,
             cfg.num_classes,
             cfg.ignore_index,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let near = batch
             .rows
             .iter()
@@ -186,30 +202,25 @@ impl EvalReport {
 }
 
 /// Predicts and scores every scan of `set` (which must have labels).
-pub fn evaluate(p: &Predictor, set: &ScanSet, mut progress: impl FnMut(usize)) -> Result<EvalReport, String> {
+pub fn evaluate(
+    p: &Predictor,
+    set: &ScanSet,
+    mut progress: impl FnMut(usize),
+) -> Result<EvalReport, EvalError> {
     let start = Instant::now();
     let classes = set.kind.label_map().num_classes();
     let mut points = ConfusionMatrix::new(classes);
     let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
     for i in 0..set.len() {
-        let scan = set.load_scan(i).map_err(|e| e.to_string())?;
-        let gt = scan
-            .semantic
-            .clone()
-            .ok_or_else(|| format!("{}: no labels to score against", set.refs[i].points.display()))?;
+        let scan = set.load_scan(i)?;
+        let gt = scan.semantic.clone().ok_or_else(|| EvalError::NoLabels(set.refs[i].points.clone()))?;
         let pred = p.predict(&scan, i as u64)?;
-        points.update(&gt, &pred.labels).map_err(|e| e.to_string())?;
+        points.update(&gt, &pred.labels)?;
         if let Some(n) = &pred.nearest {
-            nearest
-                .get_or_insert_with(|| ConfusionMatrix::new(classes))
-                .update(&gt, n)
-                .map_err(|e| e.to_string())?;
+            nearest.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(&gt, n)?;
         }
         if let Some((pp, pt)) = &pred.pixels {
-            pixels
-                .get_or_insert_with(|| ConfusionMatrix::new(classes))
-                .update(pt, pp)
-                .map_err(|e| e.to_string())?;
+            pixels.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(pt, pp)?;
         }
         progress(i + 1);
     }

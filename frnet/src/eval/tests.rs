@@ -6,8 +6,8 @@
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
 
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
 use mixing::{Scan, Transform};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -16,7 +16,7 @@ use super::*;
 use crate::batch::Batch;
 use crate::checkpoint::{save_checkpoint, CheckpointMeta};
 use crate::data::{kitti, list_kitti_layout, DatasetKind};
-use crate::model::{init, Frnet, ModelConfig};
+use crate::model::{Frnet, ModelConfig};
 use crate::synth::{generate_scan, SynthConfig};
 use crate::train::{test_interp, EvalConfig, ScanSet};
 
@@ -45,10 +45,7 @@ fn scan(i: usize) -> Scan {
 
 /// `cfg` built into a fresh VarMap and initialised with `seed`.
 fn build(cfg: &ModelConfig, seed: u64) -> (VarMap, Frnet) {
-    let vm = VarMap::new();
-    let model = Frnet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), cfg).unwrap();
-    init::initialise(&vm, seed).unwrap();
-    (vm, model)
+    crate::model::build_model(cfg, Some(seed), &Device::Cpu).unwrap()
 }
 
 fn bits(t: &Tensor) -> Vec<u32> {

@@ -207,8 +207,9 @@ impl ModelConfig {
     }
 
     /// Checks sizes and switches; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        let bad = |field: &str, why: String| Err(format!("model.{field}: {why}"));
+    pub fn validate(&self) -> Result<(), crate::config_error::ConfigError> {
+        use crate::config_error::ConfigError;
+        let bad = |field: &str, why: String| Err(ConfigError::key(format!("model.{field}"), why));
         if self.num_classes < 2 {
             return bad("num_classes", format!("{} is fewer than 2", self.num_classes));
         }
@@ -221,7 +222,7 @@ impl ModelConfig {
                 ),
             );
         }
-        self.grid.grid().map_err(|e| format!("model.grid: {e}"))?;
+        self.grid.grid().map_err(|e| ConfigError::key("model.grid", e))?;
         if self.point_features < 3 {
             return bad("point_features", format!("{} < 3 (x, y, z are needed)", self.point_features));
         }

@@ -11,11 +11,7 @@ use crate::data::DatasetKind;
 use crate::params::count_parameters;
 
 fn build(cfg: &ModelConfig, seed: u64) -> (VarMap, Frnet) {
-    let vm = VarMap::new();
-    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
-    let model = Frnet::new(vb, cfg).unwrap();
-    init::initialise(&vm, seed).unwrap();
-    (vm, model)
+    super::build_model(cfg, Some(seed), &Device::Cpu).unwrap()
 }
 
 #[test]

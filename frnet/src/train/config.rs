@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use super::DatasetSpec;
+use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
 use crate::loss::CeReduction;
 use crate::model::ModelConfig;
@@ -202,19 +203,19 @@ pub struct TrainConfig<S = NoSemi> {
 
 impl ModelSpec {
     /// The preset with the overrides applied; errors name the bad key.
-    pub fn build(&self, dataset: DatasetKind) -> Result<ModelConfig, String> {
+    pub fn build(&self, dataset: DatasetKind) -> Result<ModelConfig, ConfigError> {
         let base = ModelConfig::preset(&self.preset, dataset).ok_or_else(|| {
-            format!(
-                "model.preset: unknown preset '{}' (expected one of {})",
-                self.preset,
-                ModelConfig::PRESETS.join(", ")
+            let names = ModelConfig::PRESETS.join(", ");
+            ConfigError::key(
+                "model.preset",
+                format!("unknown preset '{}' (expected one of {names})", self.preset),
             )
         })?;
-        let mut table = toml::Table::try_from(&base).map_err(|e| format!("model: {e}"))?;
+        let mut table = toml::Table::try_from(&base).map_err(|e| ConfigError::key("model", e))?;
         merge_overrides(&mut table, &self.overrides, "model.overrides")?;
         let cfg: ModelConfig = toml::Value::Table(table)
             .try_into()
-            .map_err(|e: toml::de::Error| format!("model.overrides: {}", e.message()))?;
+            .map_err(|e: toml::de::Error| ConfigError::key("model.overrides", e.message()))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -222,11 +223,11 @@ impl ModelSpec {
 
 /// Writes `over` into `base` key by key; a table merges into the table it replaces (so
 /// `grid.width = 256` keeps the grid's other fields). Every key must already exist in `base`.
-fn merge_overrides(base: &mut toml::Table, over: &toml::Table, path: &str) -> Result<(), String> {
+fn merge_overrides(base: &mut toml::Table, over: &toml::Table, path: &str) -> Result<(), ConfigError> {
     for (key, value) in over {
         let here = format!("{path}.{key}");
         match (base.get_mut(key), value) {
-            (None, _) => return Err(format!("{here}: not a model field")),
+            (None, _) => return Err(ConfigError::key(here, "not a model field")),
             (Some(toml::Value::Table(inner)), toml::Value::Table(sub)) => merge_overrides(inner, sub, &here)?,
             (Some(slot), _) => *slot = value.clone(),
         }
@@ -234,29 +235,30 @@ fn merge_overrides(base: &mut toml::Table, over: &toml::Table, path: &str) -> Re
     Ok(())
 }
 
-/// `FILE: line L: message` for a TOML error with a position.
-pub fn toml_error(origin: &str, src: &str, e: &toml::de::Error) -> String {
-    match e.span() {
+/// A TOML error of file `origin` as `FILE: line L: message` (the line where toml has one).
+pub fn toml_error(origin: &str, src: &str, e: &toml::de::Error) -> ConfigError {
+    let message = match e.span() {
         Some(span) => {
             let line = src[..span.start.min(src.len())].matches('\n').count() + 1;
-            format!("{origin}: line {line}: {}", e.message().trim())
+            format!("line {line}: {}", e.message().trim())
         }
-        None => format!("{origin}: {}", e.message().trim()),
-    }
+        None => e.message().trim().to_string(),
+    };
+    ConfigError::Toml(message).within(origin)
 }
 
 impl<S: serde::de::DeserializeOwned> TrainConfig<S> {
     /// Parses and validates a TOML text; `origin` names the file in messages.
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: Self = toml::from_str(text).map_err(|e| toml_error(origin, text, &e))?;
-        cfg.validate().map_err(|e| format!("{origin}: {e}"))?;
+        cfg.validate().map_err(|e| e.within(origin))?;
         Ok(cfg)
     }
 }
 
 impl<S> TrainConfig<S> {
     /// The dataset kind of `[dataset]`.
-    pub fn kind(&self) -> Result<DatasetKind, String> {
+    pub fn kind(&self) -> Result<DatasetKind, ConfigError> {
         self.dataset.kind()
     }
 
@@ -264,50 +266,35 @@ impl<S> TrainConfig<S> {
     /// sets them; [`crate::data::DatasetProfile::apply_to_run`]): its fov in the model grid, and
     /// RangeInterpolation on its own beams and fov. Synthetic data is written in the KITTI
     /// layout, so without this the dataset kind's sensor would be used.
-    pub fn resolved(mut self) -> Result<Self, String> {
+    pub fn resolved(mut self) -> Result<Self, ConfigError> {
         if let Some(p) = self.dataset.synthetic {
             crate::data::DatasetProfile::synthetic(p).apply_to_run(&mut self.model, &mut self.augment)?;
         }
         Ok(self)
     }
 
-    /// The same run without its extension section (what frnet's supervised step reads).
-    pub fn core(&self) -> TrainConfig {
-        TrainConfig {
-            output: self.output.clone(),
-            dataset: self.dataset.clone(),
-            model: self.model.clone(),
-            loss: self.loss,
-            optimizer: self.optimizer,
-            schedule: self.schedule,
-            augment: self.augment.clone(),
-            train: self.train,
-            eval: self.eval,
-            semi: None,
-        }
-    }
-
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.dataset.data_config()?;
         self.model.build(self.kind()?)?;
-        self.optimizer.validate().map_err(|e| format!("[optimizer] {e}"))?;
-        self.schedule.validate().map_err(|e| format!("[schedule] {e}"))?;
-        self.eval.knn.validate().map_err(|e| format!("[eval.knn] {e}"))?;
+        self.optimizer.validate().map_err(|e| ConfigError::key("optimizer", e))?;
+        self.schedule.validate().map_err(|e| ConfigError::key("schedule", e))?;
+        self.eval.knn.validate().map_err(|e| ConfigError::key("eval.knn", e))?;
         if !["frustum_mix", "laser_mix", "polar_mix", "none"].contains(&self.augment.mixer.as_str()) {
-            return Err(format!(
-                "augment.mixer: unknown mixer '{}' (expected frustum_mix, laser_mix, polar_mix or none)",
+            let why = format!(
+                "unknown mixer '{}' (expected frustum_mix, laser_mix, polar_mix or none)",
                 self.augment.mixer
-            ));
+            );
+            return Err(ConfigError::key("augment.mixer", why));
         }
         if self.train.steps == 0 {
-            return Err("loop.steps: must be at least 1".into());
+            return Err(ConfigError::key("loop.steps", "must be at least 1"));
         }
         if self.train.batch_size == 0 {
-            return Err("loop.batch_size: must be at least 1".into());
+            return Err(ConfigError::key("loop.batch_size", "must be at least 1"));
         }
         if let Some(c) = self.train.grad_clip {
             if c.is_nan() || c <= 0.0 {
-                return Err(format!("loop.grad_clip: {c} is not a positive norm"));
+                return Err(ConfigError::key("loop.grad_clip", format!("{c} is not a positive norm")));
             }
         }
         for (k, w) in [
@@ -317,7 +304,10 @@ impl<S> TrainConfig<S> {
             ("boundary", self.loss.boundary),
         ] {
             if !w.is_finite() || w < 0.0 {
-                return Err(format!("loss.{k}: {w} is not a finite non-negative weight"));
+                return Err(ConfigError::key(
+                    format!("loss.{k}"),
+                    format!("{w} is not a finite non-negative weight"),
+                ));
             }
         }
         Ok(())

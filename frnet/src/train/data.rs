@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use super::presets::{self, preset_pipeline};
 use super::{AugmentConfig, DataConfig, LoopConfig, TrainError};
+use crate::config_error::ConfigError;
 use crate::data::{DataError, DatasetKind, DatasetProfile, ScanRef, Split};
 use crate::model::ModelConfig;
 
@@ -149,15 +150,15 @@ pub fn train_pipeline(
     aug: &AugmentConfig,
     dataset: DatasetKind,
     model: &ModelConfig,
-) -> Result<Pipeline, String> {
+) -> Result<Pipeline, ConfigError> {
+    let key = |why: String| ConfigError::key("augment.train", why);
     let cfg = match preset_pipeline(&aug.train, &DatasetProfile::of(dataset), model, aug)? {
         Some(cfg) => cfg,
         None => {
             let path = aug.train.as_str();
-            let text = std::fs::read_to_string(Path::new(path))
-                .map_err(|e| format!("augment.train: {path}: {e}"))?;
-            toml::from_str(&text).map_err(|e| format!("augment.train: {path}: {}", e.message().trim()))?
+            let text = std::fs::read_to_string(Path::new(path)).map_err(|e| key(format!("{path}: {e}")))?;
+            toml::from_str(&text).map_err(|e| key(format!("{path}: {}", e.message().trim())))?
         }
     };
-    Pipeline::new(cfg).map_err(|e| format!("augment.train: {e}"))
+    Pipeline::new(cfg).map_err(|e| key(e.to_string()))
 }

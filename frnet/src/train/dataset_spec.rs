@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use super::DataConfig;
+use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
 use crate::synth::{Profile, SynthConfig};
 
@@ -58,16 +59,17 @@ pub struct SynthSource {
 
 impl DatasetSpec {
     /// The synthetic dataset, `None` for real data; errors name the key.
-    pub fn synth(&self) -> Result<Option<SynthSource>, String> {
+    pub fn synth(&self) -> Result<Option<SynthSource>, ConfigError> {
         let Some(profile) = self.synthetic else { return Ok(None) };
         if self.root.is_some() {
-            return Err("dataset.root: not allowed with dataset.synthetic (give one of them)".into());
+            return Err(ConfigError::key(
+                "dataset.root",
+                "not allowed with dataset.synthetic (give one of them)",
+            ));
         }
         if self.format.is_some() {
-            return Err(
-                "dataset.format: not allowed with dataset.synthetic (scribble = true selects scribblekitti)"
-                    .into(),
-            );
+            let why = "not allowed with dataset.synthetic (scribble = true selects scribblekitti)";
+            return Err(ConfigError::key("dataset.format", why));
         }
         let cfg = SynthConfig {
             profile,
@@ -77,7 +79,7 @@ impl DatasetSpec {
             scribble: self.scribble.unwrap_or(false),
             first_sequence: 0,
         };
-        cfg.validate().map_err(|e| format!("dataset: {e}"))?;
+        cfg.validate().map_err(|e| ConfigError::key("dataset", e))?;
         let name = format!(
             "{}-{}x{}-s{}{}",
             profile.name(),
@@ -91,20 +93,20 @@ impl DatasetSpec {
     }
 
     /// The dataset kind the scans are read as (synthetic data is written in the KITTI layout).
-    pub fn kind(&self) -> Result<DatasetKind, String> {
+    pub fn kind(&self) -> Result<DatasetKind, ConfigError> {
         match (self.synthetic, self.format) {
             (Some(_), _) if self.scribble == Some(true) => Ok(DatasetKind::ScribbleKitti),
             (Some(_), _) => Ok(DatasetKind::SemanticKitti),
             (None, Some(kind)) => Ok(kind),
-            (None, None) => Err(
-                "dataset.format: required with dataset.root (semantickitti, scribblekitti, semanticposs or nuscenes)"
-                    .into(),
-            ),
+            (None, None) => Err(ConfigError::key(
+                "dataset.format",
+                "required with dataset.root (semantickitti, scribblekitti, semanticposs or nuscenes)",
+            )),
         }
     }
 
     /// The scan lists' configuration of this dataset.
-    pub fn data_config(&self) -> Result<DataConfig, String> {
+    pub fn data_config(&self) -> Result<DataConfig, ConfigError> {
         let nonzero = |n: Option<usize>| n.filter(|&n| n > 0);
         let (root, train, val) = match self.synth()? {
             Some(s) => {
@@ -124,19 +126,20 @@ impl DatasetSpec {
                     ("cache", self.cache.is_some()),
                 ] {
                     if set {
-                        return Err(format!(
-                            "dataset.{key}: a synthetic-dataset key, not allowed with dataset.root"
-                        ));
+                        let why = "a synthetic-dataset key, not allowed with dataset.root";
+                        return Err(ConfigError::key(format!("dataset.{key}"), why));
                     }
                 }
-                let root = self.root.clone().ok_or(
-                    "dataset: needs `synthetic = \"kitti64\"` (or nuscenes32, poss40) or `root` and `format`",
-                )?;
+                let root = self.root.clone().ok_or_else(|| {
+                    let why =
+                        "needs `synthetic = \"kitti64\"` (or nuscenes32, poss40) or `root` and `format`";
+                    ConfigError::key("dataset", why)
+                })?;
                 (root, None, None)
             }
         };
         if self.max_points == Some(0) {
-            return Err("dataset.max_points: must be at least 1".into());
+            return Err(ConfigError::key("dataset.max_points", "must be at least 1"));
         }
         Ok(DataConfig {
             dataset: self.kind()?,

@@ -3,6 +3,7 @@
 //! that both run the same steps on the same grids and classes. Also what a run must be told
 //! about a synthetic sensor written in the KITTI layout ([`DatasetProfile::apply_to_run`]).
 
+use crate::config_error::ConfigError;
 use mixing::{Op, PipelineConfig, RangeInterp, Step, Window};
 
 use super::{AugmentConfig, ModelSpec};
@@ -47,7 +48,7 @@ pub fn preset_pipeline(
     profile: &DatasetProfile,
     model: &ModelConfig,
     aug: &AugmentConfig,
-) -> Result<Option<PipelineConfig>, String> {
+) -> Result<Option<PipelineConfig>, ConfigError> {
     let interp = run_interp(aug, profile, model.ignore_index);
     let mut cfg = match name {
         "authors-train" => {
@@ -84,7 +85,7 @@ fn swap_mixer(
     mixer: &str,
     profile: &DatasetProfile,
     model: &ModelConfig,
-) -> Result<(), String> {
+) -> Result<(), ConfigError> {
     let op = match mixer {
         "frustum_mix" => return Ok(()),
         "none" => None,
@@ -97,7 +98,7 @@ fn swap_mixer(
             classes: profile.polar_classes.to_vec(),
             ..mixing::PolarMix::default()
         })),
-        other => return Err(format!("augment.mixer: unknown mixer '{other}'")),
+        other => return Err(ConfigError::key("augment.mixer", format!("unknown mixer '{other}'"))),
     };
     match op {
         None => cfg.steps.retain(|s| !matches!(s.op, Op::FrustumMix(_))),
@@ -115,13 +116,19 @@ impl DatasetProfile {
     /// run does not say otherwise: its range grid as `augment.interp_grid`, its sensor's FOV in
     /// `model.overrides.grid` (the model keeps its preset's H×W). A kind's own profile (a
     /// synthetic kitti64 too) changes nothing.
-    pub fn apply_to_run(&self, model: &mut ModelSpec, augment: &mut AugmentConfig) -> Result<(), String> {
+    pub fn apply_to_run(
+        &self,
+        model: &mut ModelSpec,
+        augment: &mut AugmentConfig,
+    ) -> Result<(), ConfigError> {
         if self.is_native() {
             return Ok(());
         }
         augment.interp_grid.get_or_insert(self.range_grid);
         let grid = model.overrides.entry("grid").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        let grid = grid.as_table_mut().ok_or("model.overrides.grid: expected a table")?;
+        let grid = grid
+            .as_table_mut()
+            .ok_or_else(|| ConfigError::key("model.overrides.grid", "expected a table"))?;
         for (k, v) in [("fov_up_deg", self.sensor.fov_up_deg), ("fov_down_deg", self.sensor.fov_down_deg)] {
             grid.entry(k).or_insert(toml::Value::Float(v as f64));
         }
@@ -196,7 +203,8 @@ mod tests {
         assert_eq!(m.classes, profile.polar_classes);
         let bad = AugmentConfig { mixer: "mix3d".into(), ..AugmentConfig::default() };
         let e = preset_pipeline("authors-train", &profile, &model, &bad).unwrap_err();
-        assert_eq!(e, "augment.mixer: unknown mixer 'mix3d'");
+        assert_eq!(e.to_string(), "augment.mixer: unknown mixer 'mix3d'");
+        assert_eq!(e.key_name(), Some("augment.mixer"));
         // The FrustumMix grid is the model's, smaller than the paper's here.
         let cfg = preset("authors-train", kind).unwrap();
         let tiny = preset_pipeline("authors-train", &profile, &model, &AugmentConfig::default()).unwrap();
@@ -250,7 +258,7 @@ mod tests {
         let e = DatasetProfile::synthetic(Profile::Poss40)
             .apply_to_run(&mut bad, &mut AugmentConfig::default())
             .unwrap_err();
-        assert_eq!(e, "model.overrides.grid: expected a table");
+        assert_eq!(e.to_string(), "model.overrides.grid: expected a table");
         // kitti64 needs nothing, even with a bad override.
         DatasetProfile::synthetic(Profile::Kitti64)
             .apply_to_run(&mut bad, &mut AugmentConfig::default())

@@ -13,6 +13,7 @@ use super::train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};
 use super::{frnet_loss, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
 use crate::batch::Batch;
 use crate::checkpoint::{self, CheckpointMeta};
+use crate::config_error::ConfigError;
 use crate::data::Split;
 use crate::model::{build_model, inference_model, Frnet, ModelConfig};
 use crate::optim::AdamW;
@@ -20,14 +21,19 @@ use crate::optim::AdamW;
 /// A training failure, one line naming what and where.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A checkpoint that does not belong to this run.
+    #[error("{}: {what}", dir.display())]
+    Mismatch { dir: PathBuf, what: String },
     #[error(transparent)]
     Data(#[from] crate::data::DataError),
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
     #[error("step {step}: {what}")]
     Step { step: u64, what: String },
+    #[error("step {step}: validation of the {role}: {source}")]
+    Eval { step: u64, role: &'static str, source: crate::eval::EvalError },
     #[error("step {step}: the loss is {value} ({parts}); stopping")]
     NonFinite { step: u64, value: f64, parts: String },
     #[error("{path}: {cause}")]
@@ -35,7 +41,7 @@ pub enum TrainError {
 }
 
 fn model_err(what: &'static str) -> impl Fn(candle_core::Error) -> TrainError {
-    move |e| TrainError::Config(format!("{what}: {e}"))
+    move |e| TrainError::Config(ConfigError::key(what, e))
 }
 
 /// One supervised step: a labeled batch, the objective, the optimiser.
@@ -59,10 +65,8 @@ impl SupervisedStep {
     pub fn new<S>(cfg: &TrainConfig<S>, model_cfg: &ModelConfig, train: ScanSet) -> Result<Self, TrainError> {
         if train.is_empty() || !train.labelled() {
             let root = cfg.dataset.data_config().map(|d| d.root).unwrap_or_default();
-            return Err(TrainError::Config(format!(
-                "data: the training split under {} needs scans with labels",
-                root.display()
-            )));
+            let why = format!("the training split under {} needs scans with labels", root.display());
+            return Err(ConfigError::key("dataset", why).into());
         }
         let device = Device::Cpu;
         let (varmap, model) =

@@ -1,14 +1,13 @@
 //! Training tests: a tiny model overfits one synthetic scan; the loss falls on a real scan.
 
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::{Device, Tensor};
 use mixing::Scan;
 
 use super::*;
 use crate::batch::Batch;
 use crate::data::DatasetKind;
 use crate::metrics::ConfusionMatrix;
-use crate::model::{init, Frnet, ModelConfig};
+use crate::model::ModelConfig;
 use crate::optim::{AdamW, AdamWConfig, OneCycle, OneCycleConfig};
 use crate::synth::{generate_scan, SynthConfig};
 use crate::train::Event;
@@ -21,9 +20,7 @@ fn subsample(scan: &Scan, k: usize) -> Scan {
 
 /// Trains `cfg` on one fixed scan for `steps` steps; returns the losses and the final report.
 fn fit(cfg: &ModelConfig, scan: &Scan, steps: u64, lr: f64) -> (Vec<f64>, crate::metrics::SegReport) {
-    let vm = VarMap::new();
-    let model = Frnet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), cfg).unwrap();
-    init::initialise(&vm, 0).unwrap();
+    let (vm, model) = crate::model::build_model(cfg, Some(0), &Device::Cpu).unwrap();
     let mut opt = AdamW::new(&vm, AdamWConfig::default()).unwrap();
     let sched = OneCycle::new(OneCycleConfig { max_lr: lr, ..Default::default() }, steps);
     let batch = Batch::new(std::slice::from_ref(scan), cfg, &Device::Cpu).unwrap();
@@ -197,13 +194,16 @@ log_every = 1
 #[test]
 fn config_errors_name_the_key() {
     let base = "output = \"x\"\n[dataset]\nformat = \"semantickitti\"\nroot = \"r\"\n[model]\npreset = \"frnet-tiny\"\n";
-    let err = |extra: &str| <TrainConfig>::from_toml(&format!("{base}{extra}"), "run.toml").unwrap_err();
+    let err = |extra: &str| {
+        <TrainConfig>::from_toml(&format!("{base}{extra}"), "run.toml").unwrap_err().to_string()
+    };
     assert!(err("[loop]\nsteps = 0\n").contains("loop.steps"), "{}", err("[loop]\nsteps = 0\n"));
     assert!(err("[model.overrides]\nwidth = 3\n").contains("model.overrides.width"));
     assert!(err("[loop]\ngrad_clip = -1.0\n").contains("loop.grad_clip"));
     assert!(err("[loop]\nbogus = 1\n").contains("bogus"));
     let e = <TrainConfig>::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
-    assert!(e.contains("model.preset") && e.starts_with("run.toml"), "{e}");
+    assert_eq!(e.key_name(), Some("model.preset"), "{e}");
+    assert!(e.to_string().starts_with("run.toml: model.preset: unknown preset 'resnet'"), "{e}");
     // A Tab. 4 row by override.
     let ok = <TrainConfig>::from_toml(
         &format!("{base}[model.overrides]\npoint_fusion = false\naux_heads = [0]\n"),
@@ -268,5 +268,6 @@ fn augment_mixer_and_interp_window_reach_the_pipeline() {
 
     let text = "output = \"x\"\n[dataset]\nformat = \"semantickitti\"\nroot = \"x\"\n[model]\npreset = \"frnet-cpu\"\n[augment]\ntrain = \"authors-train\"\nrange_interp = true\nmixer = \"mix3d\"\n";
     let e = <TrainConfig>::from_toml(text, "t.toml").unwrap_err();
-    assert!(e.contains("augment.mixer") && e.contains("mix3d"), "{e}");
+    assert_eq!(e.key_name(), Some("augment.mixer"), "{e}");
+    assert!(e.to_string().contains("mix3d"), "{e}");
 }

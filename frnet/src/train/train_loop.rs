@@ -113,7 +113,7 @@ impl TrainLoop {
     ) -> Result<Self, TrainError> {
         let kind = cfg.kind().map_err(TrainError::Config)?;
         let config_text =
-            toml::to_string_pretty(cfg).map_err(|e| TrainError::Config(format!("config: {e}")))?;
+            toml::to_string_pretty(cfg).map_err(|e| crate::config_error::ConfigError::key("config", e))?;
         let interp =
             cfg.augment.range_interp.then(|| test_interp_for(&cfg.augment, kind, model_cfg.ignore_index));
         Ok(Self {
@@ -167,10 +167,8 @@ impl TrainLoop {
     pub fn resume(&mut self, steps: &mut dyn TrainStep, dir: &Path) -> Result<(), TrainError> {
         let saved: ModelConfig = crate::checkpoint::read_config(dir)?;
         if saved != self.model_cfg {
-            return Err(TrainError::Config(format!(
-                "{}: the checkpoint's model config differs from this run's",
-                dir.display()
-            )));
+            let what = "the checkpoint's model config differs from this run's".into();
+            return Err(TrainError::Mismatch { dir: dir.to_path_buf(), what });
         }
         steps.restore(dir)?;
         let meta = crate::checkpoint::read_meta(dir)?;
@@ -289,9 +287,8 @@ impl TrainLoop {
         let models = steps.eval_models();
         let mut reports = Vec::with_capacity(models.len());
         for (role, model) in models {
-            let report = evaluate(&self.predictor(model, self.eval), val, |_| {}).map_err(|what| {
-                TrainError::Step { step: self.step, what: format!("validation of the {role}: {what}") }
-            })?;
+            let report = evaluate(&self.predictor(model, self.eval), val, |_| {})
+                .map_err(|source| TrainError::Eval { step: self.step, role, source })?;
             reports.push((role, report));
         }
         Ok(reports)

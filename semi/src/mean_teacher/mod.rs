@@ -33,7 +33,7 @@ use crate::mix::Mixers;
 use crate::{SemiConfig, SemiRunConfig};
 
 fn config(key: &'static str) -> impl Fn(candle_core::Error) -> TrainError {
-    move |e| TrainError::Config(format!("{key}: {e}"))
+    move |e| TrainError::Config(frnet::config_error::ConfigError::key(key, e))
 }
 
 /// The teacher, the student and everything a step reads.

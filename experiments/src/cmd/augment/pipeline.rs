@@ -109,6 +109,7 @@ fn resolve(spec: &Path, kind: DatasetKind) -> Result<(String, PipelineConfig)> {
 /// a name that is none.
 fn preset(name: &str, kind: DatasetKind) -> Result<Option<PipelineConfig>, String> {
     preset_pipeline(name, &DatasetProfile::of(kind), &ModelConfig::frnet(kind), &AugmentConfig::default())
+        .map_err(|e| e.to_string())
 }
 
 /// A `PipelineConfig` from TOML text. A parse error comes on one line, as
