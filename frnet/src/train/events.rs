@@ -82,7 +82,7 @@ pub enum Event {
         run: RunInfo,
         val_scans: usize,
         classes: Vec<String>,
-        model: ModelConfig,
+        model: Box<ModelConfig>,
     },
     Step {
         step: u64,

@@ -33,7 +33,7 @@ pub enum TrainError {
     #[error("step {step}: {what}")]
     Step { step: u64, what: String },
     #[error("step {step}: validation of the {role}: {source}")]
-    Eval { step: u64, role: &'static str, source: crate::eval::EvalError },
+    Eval { step: u64, role: &'static str, source: Box<crate::eval::EvalError> },
     #[error("step {step}: the loss is {value} ({parts}); stopping")]
     NonFinite { step: u64, value: f64, parts: String },
     #[error("{path}: {cause}")]

@@ -199,7 +199,7 @@ impl TrainLoop {
             run: steps.info(),
             val_scans: self.val.as_ref().map_or(0, |v| v.len()),
             classes: names.iter().map(|n| n.to_string()).collect(),
-            model: self.model_cfg.clone(),
+            model: Box::new(self.model_cfg.clone()),
         };
         self.emit(obs, ev)
     }
@@ -288,7 +288,7 @@ impl TrainLoop {
         let mut reports = Vec::with_capacity(models.len());
         for (role, model) in models {
             let report = evaluate(&self.predictor(model, self.eval), val, |_| {})
-                .map_err(|source| TrainError::Eval { step: self.step, role, source })?;
+                .map_err(|e| TrainError::Eval { step: self.step, role, source: Box::new(e) })?;
             reports.push((role, report));
         }
         Ok(reports)

@@ -67,6 +67,24 @@ impl MeanTeacherStep {
         out.points.ok_or_else(|| TrainError::Step { step, what: "the model has no point head".into() })
     }
 
+    /// The mixed scans of `step`: pair i is labeled i mod B with pseudo-labeled i, two mixes
+    /// per pair from one plan, each pair on its own stream.
+    fn mixed_scans(&self, step: u64, lab: &[Scan], unl: &[Scan]) -> Result<Vec<Scan>, TrainError> {
+        let (b, n) = (lab.len(), unl.len() as u64);
+        let seed = self.lp.seed ^ MIX;
+        let pairs = (0..unl.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = mixing::sample_rng(seed, step * n + i as u64);
+                let pair = mix_pair(self.semi.mixer, &self.mixers, &mut rng, &lab[i % b], &unl[i]);
+                let pair = pair.map_err(|what| TrainError::Step { step, what })?;
+                let (m1, m2) = pair.ok_or_else(|| TrainError::Step { step, what: "no mixer".into() })?;
+                Ok([m1, m2])
+            })
+            .collect::<Result<Vec<_>, TrainError>>()?;
+        Ok(pairs.into_iter().flatten().collect())
+    }
+
     /// One optimiser step at learning rate `lr`, then the EMA update of the teacher.
     pub fn train_step(&mut self, step: u64, lr: f64) -> Result<StepStats, TrainError> {
         let fail = fail(step);
@@ -95,24 +113,9 @@ impl MeanTeacherStep {
         let mut total = sup;
         let (mut mix_v, mut cons_v) = (0.0, 0.0);
 
-        // The mixed batch: pair i is labeled i mod B with unlabeled i, two mixes per pair.
+        // The mixed batch, on the student.
         if semi.mix_weight > 0.0 {
-            let (b, n) = (lab_scans.len(), unl_scans.len() as u64);
-            let seed = self.lp.seed ^ MIX;
-            let mixed: Vec<Scan> = (0..unl_scans.len())
-                .into_par_iter()
-                .map(|i| {
-                    let mut rng = mixing::sample_rng(seed, step * n + i as u64);
-                    let pair = mix_pair(semi.mixer, &self.mixers, &mut rng, &lab_scans[i % b], &unl_scans[i]);
-                    let pair = pair.map_err(|what| TrainError::Step { step, what })?;
-                    let (m1, m2) = pair.ok_or_else(|| TrainError::Step { step, what: "no mixer".into() })?;
-                    Ok([m1, m2])
-                })
-                .collect::<Result<Vec<_>, TrainError>>()?
-                .into_iter()
-                .flatten()
-                .collect();
-            let mix_batch = self.batch(&mixed, step)?;
+            let mix_batch = self.batch(&self.mixed_scans(step, &lab_scans, &unl_scans)?, step)?;
             let out = self.student.forward_t(&mix_batch, true).map_err(&fail)?;
             let (mix, parts) = frnet_loss(&out, &mix_batch, &self.loss, ignore).map_err(&fail)?;
             mix_v = parts.total;
