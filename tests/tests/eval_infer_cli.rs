@@ -364,3 +364,45 @@ fn nuscenes_scans_are_guessed_from_the_name_and_written_as_devkit_uint8() {
     check_report(&v["points"], 16);
     assert_eq!(v["points"]["points"], n);
 }
+
+/// A checkpoint that records how its run validated (`state.json`'s `eval`) at `dir`.
+fn save_with_spec(dir: &Path, spec: frnet::checkpoint::EvalSpec) -> PathBuf {
+    let cfg = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
+    let (vm, _) = frnet::model::build_model(&cfg, Some(3), &Device::Cpu).unwrap();
+    let meta = CheckpointMeta { metric_name: "miou_present".into(), eval: Some(spec), ..Default::default() };
+    save_checkpoint(dir, &vm, &cfg, None, &meta).unwrap();
+    dir.to_path_buf()
+}
+
+/// `eval` scores a checkpoint the way its run validated (here: without RangeInterpolation)
+/// unless a flag says otherwise, and refuses a `--dataset` with another class map.
+#[test]
+fn eval_follows_the_checkpoint_and_refuses_another_class_map() {
+    let fx = fixture();
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join("eval_infer_cli_spec");
+    let names = |k: DatasetKind| k.label_map().class_names().iter().map(|n| n.to_string()).collect();
+    let kitti = DatasetKind::SemanticKitti;
+    let spec = frnet::checkpoint::EvalSpec { dataset: kitti, classes: names(kitti), interp: None };
+    let no_ri = save_with_spec(&base.join("no-ri"), spec);
+    let root = s(&fx.root);
+    let args = |extra: &[&'static str]| {
+        let mut a =
+            vec!["eval", "--checkpoint", s(&no_ri), "--data", root, "--sequences", "00", "--max-scans", "1"];
+        a.extend_from_slice(extra);
+        a
+    };
+    assert_eq!(run_json(&args(&[]))["range_interp"], false, "the run validated without RI");
+    assert_eq!(run_json(&args(&["--dataset-interp"]))["range_interp"], true);
+    assert_eq!(
+        run_json(&args(&["--dataset", "scribblekitti"]))["dataset"],
+        "scribblekitti",
+        "same class map"
+    );
+    let nu = DatasetKind::NuScenes;
+    let other = save_with_spec(
+        &base.join("nuscenes"),
+        frnet::checkpoint::EvalSpec { dataset: nu, classes: names(nu), interp: None },
+    );
+    let line = run_fails(&["eval", "--checkpoint", s(&other), "--data", root, "--dataset", "semantickitti"]);
+    assert!(line.contains("validated on nuscenes") && line.contains("another class map"), "{line}");
+}
