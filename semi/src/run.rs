@@ -115,11 +115,6 @@ impl SemiRun {
         self.steps.eval_models()[0].1
     }
 
-    /// The step, for inspection (its concrete type is the mean teacher or the supervised step).
-    pub fn steps(&self) -> &dyn TrainStep {
-        self.steps.as_ref()
-    }
-
     /// Writes the split lists (unless they were read) and trains to the configured end.
     pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunOutcome, SemiError> {
         if !self.split_read {

@@ -95,9 +95,8 @@ impl ModelArgs {
         let loaded = load_model(&self.checkpoint, &Device::Cpu)?;
         let spec = loaded.meta.eval.clone();
         let kind = given.or(spec.as_ref().map(|s| s.dataset)).unwrap_or_else(guess);
-        if let Some(s) =
-            spec.as_ref().filter(|s| s.dataset.label_map().class_names() != kind.label_map().class_names())
-        {
+        let names: Vec<String> = kind.label_map().class_names().iter().map(|n| n.to_string()).collect();
+        if let Some(s) = spec.as_ref().filter(|s| s.classes != names) {
             bail!(
                 "checkpoint {}: its run validated on {} ({} classes), but --dataset {} has another class map ({} classes)",
                 self.checkpoint.display(),

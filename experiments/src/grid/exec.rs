@@ -136,8 +136,7 @@ fn show(progress: &Progress, e: &Event) {
 
 impl Executor for SemiExecutor {
     fn prepare(&mut self, pending: &[CellPlan]) -> Result<(), String> {
-        let runs: Vec<SemiRunConfig> = pending.iter().map(|r| r.cell.cfg.run.clone()).collect();
-        generate_synthetic(&runs, self.quiet)
+        generate_synthetic(pending.iter().map(|r| &r.cell.cfg.run), self.quiet)
     }
 
     fn run_cell(&mut self, run: &CellPlan, progress: &Progress) -> Result<CellResult, String> {

@@ -161,6 +161,7 @@ impl Trainer {
     /// Builds the model (seeded initialisation), optimiser, schedule and data of `cfg`.
     pub fn new(cfg: TrainConfig) -> Result<Self, TrainError> {
         let cfg = cfg.resolved().map_err(TrainError::Config)?;
+        // Checked before the data is listed, so a bad file fails without touching the disk.
         cfg.validate().map_err(TrainError::Config)?;
         let data = cfg.dataset.data_config().map_err(TrainError::Config)?;
         let train = ScanSet::open(&data, Split::Train)?;

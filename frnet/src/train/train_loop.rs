@@ -158,10 +158,6 @@ impl TrainLoop {
         &self.config_text
     }
 
-    pub fn output(&self) -> &Path {
-        &self.output
-    }
-
     /// Continues from checkpoint `dir`: the step's state, the step count, the best metric, and
     /// `events.jsonl` cut back to where the checkpoint was written.
     pub fn resume(&mut self, steps: &mut dyn TrainStep, dir: &Path) -> Result<(), TrainError> {
@@ -191,14 +187,13 @@ impl TrainLoop {
         std::fs::create_dir_all(&out).map_err(|cause| TrainError::Io { path: out.clone(), cause })?;
         crate::data::io::atomic_write(&out.join("config.toml"), self.config_text.as_bytes())?;
         self.log = Some(EventLog::open(&out.join("events.jsonl"), self.keep_events)?);
-        let names = self.kind.label_map().class_names();
         let ev = Event::Start {
             schema: super::events::EVENTS_SCHEMA,
             steps: self.cfg.steps,
             start_step: self.step,
             run: steps.info(),
             val_scans: self.val.as_ref().map_or(0, |v| v.len()),
-            classes: names.iter().map(|n| n.to_string()).collect(),
+            classes: self.eval_spec().classes,
             model: Box::new(self.model_cfg.clone()),
         };
         self.emit(obs, ev)
@@ -254,13 +249,15 @@ impl TrainLoop {
         if validated {
             let reports = self.validate(steps)?;
             let names = self.kind.label_map().class_names();
+            let mut evaluated = None;
             for (model, report) in &reports {
                 let scores = EvalScores::of(report, &names);
+                // The first model is the evaluated one: its mIoU decides `best`.
+                evaluated.get_or_insert(scores.miou_present);
                 let ev = Event::Eval { step: s, model, scores, scans: report.scans, seconds: report.seconds };
                 self.emit(obs, ev)?;
             }
-            if let Some((_, first)) = reports.first() {
-                let miou = first.report(&names).miou_present;
+            if let Some(miou) = evaluated {
                 improved = self.best.is_none_or(|b| miou > b);
                 if improved {
                     self.best = Some(miou);

@@ -213,7 +213,10 @@ fn first_step_is_deterministic_and_teacher_keeps_its_bn() {
         }
     }
     assert!(params > 0 && stats > 0, "{params} parameters, {stats} moved statistics");
-    assert!(!mt_step(&cfg).eval_models().is_empty());
+    let roles = |c: &SemiRunConfig| mt_step(c).eval_models().iter().map(|(r, _)| *r).collect::<Vec<_>>();
+    assert_eq!(roles(&cfg), ["teacher"], "the teacher is the evaluated model");
+    semi_of(&mut cfg).eval_student = true;
+    assert_eq!(roles(&cfg), ["teacher", "student"]);
 }
 
 #[test]
