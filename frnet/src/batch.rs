@@ -5,7 +5,7 @@
 use candle_core::{Device, Result, Tensor};
 use mixing::{RangeImage, Scan};
 
-use crate::loss::frustum_pseudo_labels;
+use crate::loss::frustum_votes;
 use crate::model::{ModelConfig, Representation};
 use crate::ops::FrustumIndex;
 
@@ -177,6 +177,12 @@ impl Batch {
     /// frustum models (design §2), the owning point's label for the range view; empty pixels are
     /// ignored.
     pub fn pixel_labels(&self) -> Option<Vec<u32>> {
+        self.pixel_labels_voting(true)
+    }
+
+    /// [`Self::pixel_labels`]; with `ignore_votes = false` ignore points abstain from the frustum
+    /// vote ([`frustum_votes`]), as on mixed scans with rejected pseudo-labels.
+    pub fn pixel_labels_voting(&self, ignore_votes: bool) -> Option<Vec<u32>> {
         let labels = self.labels.as_ref()?;
         Some(match &self.range {
             Some(r) => r
@@ -186,12 +192,13 @@ impl Batch {
                 .collect(),
             None => {
                 let idx = self.cells(1);
-                frustum_pseudo_labels(
+                frustum_votes(
                     labels,
                     &idx.point_pixel,
                     idx.num_pixels(),
                     self.num_classes,
                     self.ignore_index,
+                    ignore_votes,
                 )
             }
         })
@@ -199,8 +206,14 @@ impl Batch {
 
     /// [`Self::pixel_labels`] as a `u32 [B, H, W]` tensor.
     pub fn pixel_label_tensor(&self) -> Result<Option<Tensor>> {
+        self.pixel_label_tensor_voting(true)
+    }
+
+    /// [`Self::pixel_labels_voting`] as a `u32 [B, H, W]` tensor.
+    pub fn pixel_label_tensor_voting(&self, ignore_votes: bool) -> Result<Option<Tensor>> {
         let idx = self.cells(1);
         let shape = (self.batch_size, idx.height, idx.width);
-        self.pixel_labels().map(|l| Tensor::from_vec(l, shape, self.points.device())).transpose()
+        let labels = self.pixel_labels_voting(ignore_votes);
+        labels.map(|l| Tensor::from_vec(l, shape, self.points.device())).transpose()
     }
 }

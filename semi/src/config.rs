@@ -14,17 +14,22 @@ use serde::{Deserialize, Serialize};
 pub enum MixerKind {
     /// Supervised-only baseline: the student trains on the labeled split alone, no teacher.
     None,
+    /// A mean teacher without mixing (LaserMix's "MT" row): the "mixed" scans are the labeled
+    /// and the pseudo-labeled scan themselves, so the mixed term is self-training on the
+    /// teacher's pseudo-labels; `mix_weight = 0` leaves the consistency term alone.
+    Identity,
     FrustumMix,
     LaserMix,
     PolarMix,
 }
 
 impl MixerKind {
-    pub const NAMES: [&'static str; 4] = ["none", "frustum_mix", "laser_mix", "polar_mix"];
+    pub const NAMES: [&'static str; 5] = ["none", "identity", "frustum_mix", "laser_mix", "polar_mix"];
 
     pub fn name(self) -> &'static str {
         match self {
             Self::None => "none",
+            Self::Identity => "identity",
             Self::FrustumMix => "frustum_mix",
             Self::LaserMix => "laser_mix",
             Self::PolarMix => "polar_mix",
@@ -57,6 +62,36 @@ pub struct SemiConfig {
     /// Also validate the student (the teacher is always validated); off by default, as each
     /// validation costs a pass over the validation split.
     pub eval_student: bool,
+    /// Read the unlabeled scans' label files where they exist (synthetic data, a split of a
+    /// labeled set) for the pseudo-label precision and recall of the step events: a diagnostic
+    /// only, the labels never reach a scan or a loss.
+    pub pseudo_truth: bool,
+    /// LaserMix's choices of the number of pitch bands: `[4, 5, 6, 7, 8]` as in its Cylinder3D
+    /// config (where the other defaults come from); its MinkUNet config uses `[3, 4, 5, 6]`.
+    pub laser_mix_bands: Vec<usize>,
+    /// Supervised steps on the labeled split before the mean teacher starts (0: none, the
+    /// paper). They are the first `burn_in` of `loop.steps` (one learning-rate schedule over
+    /// the whole run), cached per split, seed, model and settings and shared by every mixer and
+    /// by Sup.-only; the teacher starts as the burned-in student.
+    pub burn_in: u64,
+    /// Where burn-ins are cached (default `output/burn_in`; a grid shares `<grid>/burn_in`).
+    pub burn_in_cache: Option<PathBuf>,
+    /// Steps of the sigmoid ramp-up `exp(−5 (1 − t/R)²)` of the consistency weight, counted
+    /// from the teacher's start (0: full weight from the start, the paper).
+    pub consistency_ramp: u64,
+    /// EMA warm-up: the student's share is `max(1/(t + 1), ema_momentum)` at teacher step t
+    /// (Tarvainen & Valpola's `α_t = min(1 − 1/(t + 1), α)`); off in the paper.
+    pub ema_warmup: bool,
+    /// Threshold at the teacher's start, moved linearly to `threshold` over `threshold_ramp`
+    /// steps (unset: `threshold` throughout, the paper).
+    pub threshold_start: Option<f32>,
+    pub threshold_ramp: u64,
+    /// Start the student from this checkpoint's `model.safetensors` (a supervised run's model),
+    /// with a fresh optimiser, instead of the seeded initialisation.
+    pub init_student: Option<PathBuf>,
+    /// Start the teacher from this checkpoint's `model.safetensors` (default: a copy of the
+    /// student).
+    pub init_teacher: Option<PathBuf>,
 }
 
 impl Default for SemiConfig {
@@ -72,6 +107,16 @@ impl Default for SemiConfig {
             ema_momentum: 0.01,
             split_dir: None,
             eval_student: false,
+            pseudo_truth: true,
+            laser_mix_bands: vec![4, 5, 6, 7, 8],
+            burn_in: 0,
+            burn_in_cache: None,
+            consistency_ramp: 0,
+            ema_warmup: false,
+            threshold_start: None,
+            threshold_ramp: 0,
+            init_student: None,
+            init_teacher: None,
         }
     }
 }
@@ -98,6 +143,17 @@ impl SemiConfig {
         let m = self.ema_momentum;
         if !(0.0..=1.0).contains(&m) {
             return Err(ConfigError::key("semi.ema_momentum", format!("{m} is not in [0, 1]")));
+        }
+        if let Some(t) = self.threshold_start.filter(|t| !(0.0..=1.0).contains(t)) {
+            return Err(ConfigError::key("semi.threshold_start", format!("{t} is not in [0, 1]")));
+        }
+        if self.laser_mix_bands.is_empty() || self.laser_mix_bands.contains(&0) {
+            let why = format!("{:?} must be non-empty band counts of at least 1", self.laser_mix_bands);
+            return Err(ConfigError::key("semi.laser_mix_bands", why));
+        }
+        if self.burn_in > 0 && (self.init_student.is_some() || self.init_teacher.is_some()) {
+            let why = "a burn-in starts from the seeded initialisation: drop init_student/init_teacher";
+            return Err(ConfigError::key("semi.burn_in", why));
         }
         if self.unlabeled_ratio == 0 {
             return Err(ConfigError::key("semi.unlabeled_ratio", "must be at least 1"));

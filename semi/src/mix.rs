@@ -35,6 +35,7 @@ pub fn mix_pair<R: Rng + ?Sized>(
     }
     let out = match kind {
         MixerKind::None => return Ok(None),
+        MixerKind::Identity => Ok((a, b)),
         MixerKind::FrustumMix => both(&mixers.frustum, rng, &a, &b),
         MixerKind::LaserMix => both(&mixers.laser, rng, &a, &b),
         MixerKind::PolarMix => both(&mixers.polar, rng, &a, &b),
@@ -43,7 +44,7 @@ pub fn mix_pair<R: Rng + ?Sized>(
 }
 
 /// The configured mixers: FrustumMix on the model's grid, LaserMix over the sensor's pitch
-/// range, PolarMix with its defaults.
+/// range with `semi.laser_mix_bands`, PolarMix with its defaults.
 #[derive(Debug, Clone)]
 pub struct Mixers {
     pub frustum: mixing::FrustumMix,
@@ -53,14 +54,14 @@ pub struct Mixers {
 
 impl Mixers {
     /// The authors' defaults, placed on `model`'s grid and `dataset`'s sensor.
-    pub fn new(model: &ModelConfig, dataset: DatasetKind) -> Self {
+    pub fn new(model: &ModelConfig, dataset: DatasetKind, laser_bands: &[usize]) -> Self {
         let sensor = dataset.sensor();
         Self {
             frustum: mixing::FrustumMix { grid: model.grid, ..Default::default() },
             laser: mixing::LaserMix {
                 fov_up_deg: sensor.fov_up_deg,
                 fov_down_deg: sensor.fov_down_deg,
-                ..Default::default()
+                areas: laser_bands.to_vec(),
             },
             polar: mixing::PolarMix::default(),
         }
@@ -88,7 +89,7 @@ mod tests {
     #[test]
     fn mixes_keep_points_and_labels_and_replay() {
         let model = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
-        let mixers = Mixers::new(&model, DatasetKind::SemanticKitti);
+        let mixers = Mixers::new(&model, DatasetKind::SemanticKitti, &[4, 5, 6, 7, 8]);
         let a = scan(300, 0, 10.0);
         let b = Scan { instance: None, ..scan(250, 4, 13.0) };
         let label_of = |p: &[f32; 4]| {
@@ -97,6 +98,12 @@ mod tests {
         };
         let mut none = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         assert!(mix_pair(MixerKind::None, &mixers, &mut none, &a, &b).unwrap().is_none());
+        let (i1, i2) = mix_pair(MixerKind::Identity, &mixers, &mut none, &a, &b).unwrap().unwrap();
+        assert_eq!(
+            (i1, i2),
+            (Scan { instance: None, ..a.clone() }, b.clone()),
+            "identity: the scans themselves"
+        );
         for kind in [MixerKind::FrustumMix, MixerKind::LaserMix, MixerKind::PolarMix] {
             for seed in 0..4 {
                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

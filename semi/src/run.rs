@@ -35,6 +35,10 @@ impl SemiRun {
         cfg.validate().map_err(SemiError::Config)?;
         let semi = cfg.semi.clone().unwrap_or_default();
         semi.validate().map_err(SemiError::Config)?;
+        if semi.burn_in >= cfg.train.steps && semi.burn_in > 0 {
+            let why = format!("{} is not below loop.steps = {}", semi.burn_in, cfg.train.steps);
+            return Err(SemiError::Config(ConfigError::key("semi.burn_in", why)));
+        }
         let kind = cfg.kind().map_err(SemiError::Config)?;
         let model_cfg = cfg.model.build(kind).map_err(SemiError::Config)?;
         let data = cfg.dataset.data_config().map_err(SemiError::Config)?;
@@ -55,7 +59,12 @@ impl SemiRun {
             Box::new(SupervisedStep::new(&cfg, &model_cfg, labeled)?)
         } else {
             Self::check_semi(&cfg, &model_cfg, &split, split_read, &split_dir)?;
-            Box::new(MeanTeacherStep::new(&cfg, &model_cfg, labeled, split.unlabeled_set(&train))?)
+            let unlabeled = if semi.pseudo_truth {
+                split.unlabeled_set_with_truth(&train)
+            } else {
+                split.unlabeled_set(&train)
+            };
+            Box::new(MeanTeacherStep::new(&cfg, &model_cfg, labeled, unlabeled)?)
         };
         let val = if semi.mixer == MixerKind::None {
             frnet::train::open_val(&cfg)?
@@ -115,10 +124,17 @@ impl SemiRun {
         self.steps.eval_models()[0].1
     }
 
-    /// Writes the split lists (unless they were read) and trains to the configured end.
+    /// Writes the split lists (unless they were read), takes the burn-in (from the cache or
+    /// trained now) when the run starts before its end, and trains to the configured end.
     pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunOutcome, SemiError> {
         if !self.split_read {
             self.split.write(&self.split_dir, &self.train)?;
+        }
+        let burn_in = self.cfg.semi.as_ref().map_or(0, |s| s.burn_in);
+        if self.train_loop.step < burn_in {
+            let dir = crate::burn_in::ensure(&self.cfg, &self.split.labeled_text(&self.train), obs)?;
+            self.steps.continue_from(&dir)?;
+            self.train_loop.start_at(burn_in);
         }
         Ok(self.train_loop.run(self.steps.as_mut(), obs)?)
     }

@@ -15,6 +15,15 @@ use crate::SemiError;
 pub const LABELED_FILE: &str = "labeled.txt";
 pub const UNLABELED_FILE: &str = "unlabeled.txt";
 
+fn list_text(list: &[usize], set: &ScanSet) -> String {
+    let mut text = String::new();
+    for &i in list {
+        text.push_str(&set.refs[i].points.to_string_lossy());
+        text.push('\n');
+    }
+    text
+}
+
 /// Indices into a training [`ScanSet`]; both lists ascending, disjoint, together every scan.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LabelSplit {
@@ -64,20 +73,27 @@ impl LabelSplit {
         ScanSet::from_refs(set.kind, refs.collect())
     }
 
+    /// The unlabeled subset with its label files, for the pseudo-label diagnostics only (the
+    /// mean-teacher step holds them apart from every scan it trains on; `semi.pseudo_truth`).
+    pub fn unlabeled_set_with_truth(&self, set: &ScanSet) -> ScanSet {
+        ScanSet::from_refs(set.kind, self.unlabeled.iter().map(|&i| set.refs[i].clone()).collect())
+    }
+
     /// Writes `labeled.txt` and `unlabeled.txt` in `dir` (one scan's point-file path per line,
     /// atomically).
     pub fn write(&self, dir: &Path, set: &ScanSet) -> Result<(), SemiError> {
         for (name, list) in [(LABELED_FILE, &self.labeled), (UNLABELED_FILE, &self.unlabeled)] {
-            let mut text = String::new();
-            for &i in list {
-                text.push_str(&set.refs[i].points.to_string_lossy());
-                text.push('\n');
-            }
+            let text = list_text(list, set);
             let path = dir.join(name);
             frnet::data::io::atomic_write(&path, text.as_bytes())
                 .map_err(|e| SemiError::File { path, what: e.to_string() })?;
         }
         Ok(())
+    }
+
+    /// What `labeled.txt` holds: one point-file path a line.
+    pub fn labeled_text(&self, set: &ScanSet) -> String {
+        list_text(&self.labeled, set)
     }
 
     /// Reads a split written by [`LabelSplit::write`] back against `set`; a path not in `set`

@@ -125,6 +125,18 @@ pub struct TableSpec {
     pub metrics: Vec<String>,
     pub labels: BTreeMap<String, String>,
     pub per_class: bool,
+    /// Paired comparison along the first row axis: every cell against the cell with that
+    /// axis's `first` value (a baseline row such as Sup.-only) or the `previous` value (an
+    /// ablation's rows, each against the one before), seed by seed on `metric`.
+    pub compare: Option<Compare>,
+}
+
+/// Which row a paired comparison takes as each cell's reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Compare {
+    First,
+    Previous,
 }
 
 impl Default for TableSpec {
@@ -136,6 +148,7 @@ impl Default for TableSpec {
             metrics: vec!["miou".into()],
             labels: BTreeMap::new(),
             per_class: false,
+            compare: None,
         }
     }
 }
@@ -164,6 +177,10 @@ impl TableSpec {
             if !rows.iter().chain(&cols).any(|k| k == p || k == n) {
                 return Err(format!("table: axis {p} is in neither table.rows nor table.cols"));
             }
+        }
+        if self.compare.is_some() && !rows.first().is_some_and(|k| axes.iter().any(|(p, n)| p == k || n == k))
+        {
+            return Err("table.compare: the first of table.rows must be a grid axis to compare along".into());
         }
         Ok(())
     }

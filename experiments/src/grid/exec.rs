@@ -61,10 +61,14 @@ pub trait Executor {
 }
 
 /// The run file of a cell's seed: the cell's run with `loop.seed = seed` and `output = dir`,
-/// exactly what `experiments train` would run.
+/// exactly what `experiments train` would run. A burn-in is cached under the grid's
+/// `output/burn_in` unless the file says where, so every arm of the grid shares it.
 pub fn semi_run_config(cfg: &RunConfig, seed: u64, dir: PathBuf) -> SemiRunConfig {
     let mut run = cfg.run.clone();
     run.train.seed = seed;
+    if let Some(semi) = run.semi.as_mut().filter(|s| s.burn_in > 0 && s.burn_in_cache.is_none()) {
+        semi.burn_in_cache = Some(run.output.join("burn_in"));
+    }
     run.output = dir;
     run
 }

@@ -19,6 +19,7 @@ pub mod config;
 pub mod doc;
 pub mod exec;
 pub mod names;
+pub mod paired;
 pub mod plan;
 pub mod plots;
 pub mod results;

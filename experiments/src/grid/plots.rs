@@ -1,6 +1,8 @@
 //! The grid's charts, from result records alone: `plots/learning_curves.png` (validation mIoU
 //! against step, one line per cell), `plots/loss.png` (training loss against step) and
-//! `plots/bars.png` (the table's metric per cell, mean ± std over seeds).
+//! `plots/bars.png` (the table's metric per cell, mean ± std over seeds) and, for grids with
+//! mean-teacher cells, `plots/teacher_confidence.png`, `plots/pseudo_kept.png` and (where the
+//! unlabeled ground truth exists) `plots/pseudo_precision.png`.
 
 use std::path::{Path, PathBuf};
 
@@ -56,5 +58,24 @@ pub fn write_plots(out: &Path, summary: &Summary) -> Result<Vec<PathBuf>, String
         })
         .and_then(|_| bar_chart(&paths[2], title, &format!("{metric} (%), mean ± std over seeds"), &bars))
         .map_err(|e| e.to_string())?;
-    Ok(paths.to_vec())
+    let mut paths = paths.to_vec();
+    let semi: [(&str, &str, &dyn Fn(&ResultRecord) -> &Vec<(u64, f64)>); 3] = [
+        ("teacher_confidence", "teacher confidence on unlabeled points (%)", &|r| &r.curve.confidence),
+        ("pseudo_kept", "pseudo-labels kept (%)", &|r| &r.curve.kept),
+        ("pseudo_precision", "kept pseudo-label precision (%)", &|r| &r.curve.precision),
+    ];
+    for (name, y, pick) in semi {
+        let series: Vec<Series> = curves(&|r| pick(r).iter().map(|&(s, v)| (s as f64, 100.0 * v)).collect())
+            .into_iter()
+            .filter(|s| !s.points.is_empty())
+            .collect();
+        if series.is_empty() {
+            continue;
+        }
+        let path = dir.join(format!("{name}.png"));
+        line_chart(&path, &format!("{title}: {name}{seed_note}"), "step", y, &series)
+            .map_err(|e| e.to_string())?;
+        paths.push(path);
+    }
+    Ok(paths)
 }

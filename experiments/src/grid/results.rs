@@ -100,6 +100,15 @@ impl Metrics {
 pub struct Curve {
     pub loss: Vec<(u64, f64)>,
     pub val: Vec<(u64, f64)>,
+    /// Mean-teacher steps: the teacher's mean confidence on unlabeled points, the share of
+    /// pseudo-labels kept, and their precision against the unlabeled ground truth where it
+    /// exists (empty for supervised runs).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub confidence: Vec<(u64, f64)>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kept: Vec<(u64, f64)>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub precision: Vec<(u64, f64)>,
 }
 
 impl Curve {
@@ -121,6 +130,16 @@ impl Curve {
                 Some("step") => {
                     if let Some(l) = e["loss"]["total"].as_f64().filter(|l| l.is_finite()) {
                         curve.loss.push((step, l));
+                    }
+                    let semi = &e["semi"];
+                    for (key, series) in [
+                        ("teacher_confidence", &mut curve.confidence),
+                        ("pseudo_kept", &mut curve.kept),
+                        ("pseudo_precision", &mut curve.precision),
+                    ] {
+                        if let Some(v) = semi[key].as_f64().filter(|v| v.is_finite()) {
+                            series.push((step, v));
+                        }
                     }
                 }
                 Some("eval") if evaluated.as_deref() == e["model"].as_str() => {

@@ -133,6 +133,7 @@ impl Summary<'_> {
     /// The main table in Markdown.
     pub fn table_md(&self) -> Result<String, String> {
         let keys = self.axis_keys();
+        let pairs = super::paired::paired(self);
         let (rows, cols) = self.table.shape(&keys);
         let mut row_keys: Vec<Vec<Coord>> = Vec::new();
         let mut col_keys: Vec<Vec<Coord>> = Vec::new();
@@ -160,7 +161,10 @@ impl Summary<'_> {
                     .filter_map(|rec| rec.eval(&e).and_then(|x| x.get(&m)))
                     .collect();
                 let pos = self.cells.iter().position(|c| c.name == cell.name).unwrap_or(0);
-                cells.push((ri, ci, pct(&vals), pos));
+                let main = m == self.table.metric && e == "main";
+                let mark =
+                    main && pairs.get(pos).and_then(Option::as_ref).is_some_and(|p| p.exceeds_spread());
+                cells.push((ri, ci, format!("{}{}", pct(&vals), if mark { " *" } else { "" }), pos));
             }
         }
         let join = |cs: &[Coord]| cs.iter().map(|c| self.coord_text(c)).collect::<Vec<_>>().join(", ");
@@ -212,8 +216,24 @@ impl Summary<'_> {
         md
     }
 
+    /// A cell named by its axis values' labels (`LaserMix, 1%`).
+    pub fn cell_label(&self, cell: &CellInfo) -> String {
+        let parts: Vec<String> =
+            cell.axes.iter().map(|(_, v)| self.label(&value_text(v)).to_string()).collect();
+        if parts.is_empty() {
+            cell.name.clone()
+        } else {
+            parts.join(", ")
+        }
+    }
+
     pub fn markdown(&self) -> Result<String, String> {
         let mut md = format!("# {}\n\n{}\n{}\n", self.title, self.table_md()?, self.note);
+        let pairs = super::paired::paired(self);
+        if self.table.compare.is_some() {
+            md.push_str("* the paired difference against the reference row exceeds its spread (below).\n");
+        }
+        md.push_str(&super::paired::paired_md(self, &pairs, |c| self.cell_label(c)));
         if self.table.per_class {
             md.push_str(&format!("\n## Per-class IoU (%)\n\n{}", self.per_class_md()));
         }
@@ -235,6 +255,18 @@ impl Summary<'_> {
         let mut head: Vec<String> = vec!["cell".into()];
         head.extend(keys.iter().map(|(_, n)| n.clone()));
         head.push("n_seeds".into());
+        let pairs = super::paired::paired(self);
+        if self.table.compare.is_some() {
+            for h in [
+                "paired_reference",
+                "paired_delta_mean_pp",
+                "paired_delta_std_pp",
+                "paired_agree",
+                "paired_n",
+            ] {
+                head.push(h.into());
+            }
+        }
         for e in &evals {
             for m in METRICS {
                 let p = if e == "main" { m.to_string() } else { format!("{e}.{m}") };
@@ -248,6 +280,20 @@ impl Summary<'_> {
             let mut row = vec![cell.name.clone()];
             row.extend(cell.axes.iter().map(|(_, v)| value_text(v)));
             row.push(recs.len().to_string());
+            if self.table.compare.is_some() {
+                let pos = self.cells.iter().position(|c| c.name == cell.name).unwrap_or(0);
+                match pairs.get(pos).and_then(Option::as_ref) {
+                    Some(p) => {
+                        let (m, sd) = p.mean_std().unwrap_or((f64::NAN, None));
+                        row.push(self.cells[p.reference].name.clone());
+                        row.push(format!("{:.4}", 100.0 * m));
+                        row.push(sd.map_or(String::new(), |s| format!("{:.4}", 100.0 * s)));
+                        row.push(p.agreeing().to_string());
+                        row.push(p.diffs.len().to_string());
+                    }
+                    None => row.extend(std::iter::repeat_n(String::new(), 5)),
+                }
+            }
             for e in &evals {
                 for m in METRICS {
                     let v: Vec<f64> = recs.iter().filter_map(|r| r.eval(e).and_then(|x| x.get(m))).collect();
@@ -267,13 +313,42 @@ impl Summary<'_> {
         out
     }
 
-    /// Writes summary.md, summary.csv and the plots; the paths written.
+    /// One row per (cell, seed): name, axes, seed, then every metric of the main evaluation
+    /// (%): the per-seed values behind every mean ± std.
+    pub fn seeds_csv(&self) -> String {
+        let keys = self.axis_keys();
+        let mut head: Vec<String> = vec!["cell".into()];
+        head.extend(keys.iter().map(|(_, n)| n.clone()));
+        head.push("seed".into());
+        head.extend(METRICS.iter().map(|m| format!("{m}_pct")));
+        let mut out = csv_line(&head);
+        for cell in &self.cells {
+            let mut recs: Vec<&ResultRecord> = self.records.iter().filter(|r| r.cell == cell.name).collect();
+            recs.sort_by_key(|r| r.seed);
+            for r in recs {
+                let mut row = vec![cell.name.clone()];
+                row.extend(cell.axes.iter().map(|(_, v)| value_text(v)));
+                row.push(r.seed.to_string());
+                row.extend(
+                    METRICS
+                        .iter()
+                        .map(|m| r.metrics.get(m).map_or(String::new(), |v| format!("{:.4}", 100.0 * v))),
+                );
+                out.push_str(&csv_line(&row));
+            }
+        }
+        out
+    }
+
+    /// Writes summary.md, summary.csv, seeds.csv and the plots; the paths written.
     pub fn write(&self, out: &Path) -> Result<Vec<PathBuf>, String> {
         let md = out.join("summary.md");
         atomic_write(&md, self.markdown()?.as_bytes()).map_err(|e| e.to_string())?;
         let csv = out.join("summary.csv");
         atomic_write(&csv, self.csv().as_bytes()).map_err(|e| e.to_string())?;
-        let mut paths = vec![md, csv];
+        let seeds = out.join("seeds.csv");
+        atomic_write(&seeds, self.seeds_csv().as_bytes()).map_err(|e| e.to_string())?;
+        let mut paths = vec![md, csv, seeds];
         paths.extend(super::plots::write_plots(out, self)?);
         Ok(paths)
     }

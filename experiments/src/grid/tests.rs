@@ -456,3 +456,60 @@ fn a_failed_cell_is_recorded_and_the_others_run() {
     assert_eq!((fake.ran.len(), again.failed.len()), (1, 0));
     assert!(!err.exists());
 }
+
+/// Scores that vary by seed, so paired differences have a spread.
+struct Noisy;
+
+const NOISY: [[f64; 3]; 4] = [[0.30, 0.32, 0.31], [0.40, 0.41, 0.42], [0.33, 0.36, 0.32], [0.41, 0.40, 0.44]];
+
+impl Executor for Noisy {
+    fn run_cell(&mut self, run: &CellPlan, p: &Progress) -> Result<CellResult, String> {
+        let mut r = Fake::default().run_cell(run, p)?;
+        r.metrics.miou = NOISY[run.cell.index][run.seed as usize];
+        Ok(r)
+    }
+}
+
+#[test]
+fn paired_differences_against_the_first_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='first'"], &out);
+    let r = run_grid(&p, &mut Noisy, None, true).unwrap();
+    // LaserMix 1 %: +3, +4, +1 over Sup.-only (mean 2.7, std 1.5: beyond its spread, 3/3 agree);
+    // LaserMix 10 %: +1, −1, +2 (mean 0.7 within its std 1.5, 2/3 agree).
+    let expected = "| mixer \\ fraction | 1% | 0.1 |\n|---|---|---|\n\
+                    | Sup.-only | 31.0 ± 1.0 | 41.0 ± 1.0 |\n| LaserMix | 33.7 ± 2.1 * | 41.7 ± 2.1 |\n";
+    assert_eq!(r.table, expected);
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("## Paired differences against the first row (miou, percentage points)"), "{md}");
+    assert!(
+        md.contains("| LaserMix, 1% | Sup.-only, 1% | +2.7 ± 1.5 * | 3/3 | 0: +3.0, 1: +4.0, 2: +1.0 |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| LaserMix, 0.1 | Sup.-only, 0.1 | +0.7 ± 1.5 | 2/3 | 0: +1.0, 1: -1.0, 2: +2.0 |"),
+        "{md}"
+    );
+    assert!(!md.contains("| Sup.-only, 1% | Sup.-only"), "a reference row is not compared with itself");
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert!(
+        rows[0].starts_with("cell,mixer,fraction,n_seeds,paired_reference,paired_delta_mean_pp,"),
+        "{}",
+        rows[0]
+    );
+    assert!(rows[3].contains(",3,\"mixer=none,fraction=0.01\",2.6667,1.5275,3,3,"), "{}", rows[3]);
+    // Every seed's value, one row per (cell, seed).
+    let seeds = std::fs::read_to_string(out.join("seeds.csv")).unwrap();
+    assert_eq!(seeds.lines().count(), 1 + 4 * 3);
+    assert!(seeds.contains("\"mixer=laser_mix,fraction=0.01\",laser_mix,0.01,1,36.0000,"), "{seeds}");
+    // Against the previous row: with two rows it is the same comparison.
+    let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='previous'"], &dir.path().join("prev"));
+    let r = run_grid(&p, &mut Noisy, None, true).unwrap();
+    assert_eq!(r.table, expected);
+    // Comparing needs an axis to compare along.
+    let e =
+        plan(BASE, &["table.rows=['metric']", "table.cols=['mixer','fraction']", "table.compare='first'"]);
+    assert!(e.unwrap_err().contains("table.compare"), "compare along a pseudo-axis");
+}

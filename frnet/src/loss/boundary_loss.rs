@@ -23,6 +23,18 @@ const EPS: f64 = 1e-7;
 /// The pool's gradient goes to one window arg-max (the first in row-major window order on ties),
 /// as PyTorch's `max_pool2d` does.
 pub fn boundary_loss(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
+    boundary_f1(logits, target, None)
+}
+
+/// [`boundary_loss`] that does not train class `ignore`: its channel leaves the mean over
+/// classes, and pixels labelled `ignore` leave every class's sums (their `b(p)` and `b(g)` count
+/// zero). Mixed scans use it (our reading, semi/README.md), so a region of rejected
+/// pseudo-labels does not teach the heads to predict "ignore" on real points.
+pub fn boundary_loss_skipping(logits: &Tensor, target: &Tensor, ignore: u32) -> Result<Tensor> {
+    boundary_f1(logits, target, Some(ignore))
+}
+
+fn boundary_f1(logits: &Tensor, target: &Tensor, ignore: Option<u32>) -> Result<Tensor> {
     let ok = logits.rank() == 4 && target.rank() == 3 && {
         let (b, _, h, w) = logits.dims4()?;
         target.dims3()? == (b, h, w)
@@ -50,9 +62,17 @@ pub fn boundary_loss(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
         _ => window_argmin(&p.to_dtype(DType::F32)?.to_vec1::<f32>()?, h, w),
     };
     let argmin = Tensor::from_vec(argmin, p.elem_count(), dev)?;
-    let pb = p.sub(&p.gather(&argmin, 0)?)?.reshape((b, c, h * w))?;
-    let gb = Tensor::from_vec(label_boundary(&labels, b, c, h, w), (b, c, h * w), dev)?
+    let mut pb = p.sub(&p.gather(&argmin, 0)?)?.reshape((b, c, h * w))?;
+    let mut gb = Tensor::from_vec(label_boundary(&labels, b, c, h, w), (b, c, h * w), dev)?
         .to_dtype(logits.dtype())?;
+    if let Some(ignore) = ignore {
+        let valid: Vec<f32> = labels.iter().map(|&l| (l != ignore) as u8 as f32).collect();
+        let valid = Tensor::from_vec(valid, (b, 1, h * w), dev)?.to_dtype(logits.dtype())?;
+        let keep: Vec<u32> = (0..c as u32).filter(|&k| k != ignore).collect();
+        let keep = Tensor::from_vec(keep.clone(), keep.len(), dev)?;
+        pb = pb.broadcast_mul(&valid)?.index_select(&keep, 1)?;
+        gb = gb.broadcast_mul(&valid)?.index_select(&keep, 1)?;
+    }
     let inter = pb.mul(&gb)?.sum(2)?; // [B, C]
     let precision = inter.div(&(pb.sum(2)? + EPS)?)?;
     let recall = inter.div(&(gb.sum(2)? + EPS)?)?;
@@ -128,7 +148,17 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// Direct f64 transcription: explicit 3×3 windows with −inf padding.
-    fn naive(logits: &[f64], labels: &[u32], (b, c, h, w): (usize, usize, usize, usize)) -> f64 {
+    fn naive(logits: &[f64], labels: &[u32], dims: (usize, usize, usize, usize)) -> f64 {
+        naive_skipping(logits, labels, dims, None)
+    }
+
+    /// `ignore`: its channel is left out and its pixels count zero in every sum.
+    fn naive_skipping(
+        logits: &[f64],
+        labels: &[u32],
+        (b, c, h, w): (usize, usize, usize, usize),
+        ignore: Option<u32>,
+    ) -> f64 {
         let at = |bi: usize, k: usize, y: usize, x: usize| ((bi * c + k) * h + y) * w + x;
         let mut p = vec![0.0; logits.len()];
         let mut g = vec![0.0; logits.len()];
@@ -157,12 +187,16 @@ mod tests {
             }
             m - (1.0 - v[at(bi, k, y, x)])
         };
-        let mut total = 0.0;
+        let (mut total, mut terms) = (0.0, 0);
         for bi in 0..b {
-            for k in 0..c {
+            for k in (0..c).filter(|&k| Some(k as u32) != ignore) {
+                terms += 1;
                 let (mut inter, mut sp, mut sg) = (0.0, 0.0, 0.0);
                 for y in 0..h {
                     for x in 0..w {
+                        if Some(labels[(bi * h + y) * w + x]) == ignore {
+                            continue;
+                        }
                         let (pb, gb) = (bnd(&p, bi, k, y, x), bnd(&g, bi, k, y, x));
                         inter += pb * gb;
                         sp += pb;
@@ -173,7 +207,7 @@ mod tests {
                 total += 1.0 - 2.0 * pr * rc / (pr + rc + 1e-7);
             }
         }
-        total / (b * c) as f64
+        total / terms as f64
     }
 
     #[test]
@@ -201,6 +235,25 @@ mod tests {
                 boundary_loss(&x.to_dtype(DType::F32).unwrap(), &t).unwrap().to_scalar::<f32>().unwrap();
             assert!((got32 as f64 - want).abs() < 1e-5, "seed {seed}: f32 {got32} vs {want}");
         }
+    }
+
+    #[test]
+    fn skipping_matches_naive_reference_and_ignores_the_ignore_class() {
+        let dims = (2, 4, 5, 7);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let logits: Vec<f64> = (0..2 * 4 * 5 * 7).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let labels: Vec<u32> = (0..2 * 5 * 7).map(|i| ((i % 7) / 2 + i / 35) as u32 % 4).collect();
+        let x = Tensor::from_vec(logits.clone(), dims, &Device::Cpu).unwrap();
+        let t = Tensor::from_vec(labels.clone(), (2, 5, 7), &Device::Cpu).unwrap();
+        let want = naive_skipping(&logits, &labels, dims, Some(3));
+        let got = boundary_loss_skipping(&x, &t, 3).unwrap().to_scalar::<f64>().unwrap();
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        assert!((got - naive(&logits, &labels, dims)).abs() > 1e-6, "skipping changes the loss");
+        // An all-ignore target has nothing to score: every class term is 1.
+        let labels: Vec<u32> = vec![3; 2 * 5 * 7];
+        let t = Tensor::from_vec(labels, (2, 5, 7), &Device::Cpu).unwrap();
+        let loss = boundary_loss_skipping(&x, &t, 3).unwrap().to_scalar::<f64>().unwrap();
+        assert!((loss - 1.0).abs() < 1e-12, "an all-ignore target has no boundary to score: {loss}");
     }
 
     /// A class with no pixel has no boundary: P = R = 0 and its term is exactly 1. A uniform label

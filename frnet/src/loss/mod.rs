@@ -21,7 +21,7 @@ mod pseudo_label;
 #[cfg(test)]
 mod tests;
 
-pub use boundary_loss::boundary_loss;
+pub use boundary_loss::{boundary_loss, boundary_loss_skipping};
 pub use cross_entropy::{cross_entropy, cross_entropy_2d, CeReduction};
 pub use lovasz::lovasz_softmax;
-pub use pseudo_label::frustum_pseudo_labels;
+pub use pseudo_label::{frustum_pseudo_labels, frustum_votes};

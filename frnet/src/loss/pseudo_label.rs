@@ -26,6 +26,21 @@ pub fn frustum_pseudo_labels(
     num_classes: usize,
     ignore_index: u32,
 ) -> Vec<u32> {
+    frustum_votes(labels, pixel_of_point, num_pixels, num_classes, ignore_index, true)
+}
+
+/// [`frustum_pseudo_labels`] where the ignore class may abstain: with `ignore_votes = false`
+/// an ignore point casts no vote, so a cell takes the majority of its labelled points and is
+/// ignore only when it has none. Mixed scans use this (our reading, semi/README.md): a point
+/// whose pseudo-label was rejected is unknown, not a vote for "ignore".
+pub fn frustum_votes(
+    labels: &[u32],
+    pixel_of_point: &[u32],
+    num_pixels: usize,
+    num_classes: usize,
+    ignore_index: u32,
+    ignore_votes: bool,
+) -> Vec<u32> {
     assert_eq!(labels.len(), pixel_of_point.len(), "frustum_pseudo_labels: labels vs pixel_of_point length");
     // One extra vote slot, after the real classes, for an ignore index outside 0..num_classes.
     let extra = (ignore_index as usize >= num_classes) as usize;
@@ -41,7 +56,7 @@ pub fn frustum_pseudo_labels(
     };
     let mut counts = vec![0u32; num_pixels * slots];
     for (&l, &px) in labels.iter().zip(pixel_of_point) {
-        if px == u32::MAX {
+        if px == u32::MAX || (!ignore_votes && l == ignore_index) {
             continue;
         }
         let px = px as usize;
@@ -70,6 +85,16 @@ pub fn frustum_pseudo_labels(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn abstaining_ignore_points_leave_the_majority_to_labelled_ones() {
+        // Cell 0: three ignore points (19) and one of class 4; cell 1: only ignore points.
+        let (labels, pixels) = ([19, 19, 19, 4, 19, 19], [0, 0, 0, 0, 1, 1]);
+        assert_eq!(frustum_votes(&labels, &pixels, 2, 20, 19, true), vec![19, 19]);
+        assert_eq!(frustum_votes(&labels, &pixels, 2, 20, 19, false), vec![4, 19]);
+        // With an ignore id outside the classes (255) the same holds.
+        assert_eq!(frustum_votes(&[255, 255, 2], &[0, 0, 0], 1, 3, 255, false), vec![2]);
+    }
 
     /// Cells: 0 = tie 3 vs 1 (two votes each) -> 1; 1 = ignore (19) majority -> 19; 2 = empty -> 19;
     /// 3 = single point of class 5; a point outside the image (u32::MAX) must not vote.

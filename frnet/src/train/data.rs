@@ -107,8 +107,35 @@ pub fn subsample(scan: Scan, max: Option<usize>, seed: u64, k: u64) -> Scan {
     }
 }
 
+/// The ChaCha stream of the pipeline's source scans' subsampling (mixing partners,
+/// InstanceCopy sources): see [`Subsampled`].
+pub const SOURCE_SUBSAMPLE: u64 = 0x05ce_5ab5_a3b1;
+
+/// A scan source whose scans are subsampled to `max` points like the primary scan, so that a
+/// sample built from several scans has one density (no seam where a mixer pastes a full-density
+/// partner into a subsampled scan). Partner `index` of sample `k` draws from stream
+/// `(seed, k · 2^32 + index)`.
+pub struct Subsampled<'a, S: ScanSource + ?Sized> {
+    pub set: &'a S,
+    pub max: Option<usize>,
+    pub seed: u64,
+    pub k: u64,
+}
+
+impl<S: ScanSource + ?Sized> ScanSource for Subsampled<'_, S> {
+    fn len(&self) -> usize {
+        self.set.len()
+    }
+
+    fn load(&self, index: usize) -> Result<Scan, String> {
+        let scan = self.set.load(index)?;
+        Ok(subsample(scan, self.max, self.seed, (self.k << 32) ^ index as u64))
+    }
+}
+
 /// The `loop.batch_size` labeled scans of `step` from `set` (also the mixers' source), each
-/// subsampled to `max_points` and run through `pipeline` with its own stream, on all cores.
+/// subsampled to `max_points` and run through `pipeline` with its own stream, on all cores. The
+/// pipeline's source scans are subsampled to `max_points` too ([`Subsampled`]).
 pub fn labeled_scans(
     set: &ScanSet,
     pipeline: &Pipeline,
@@ -123,8 +150,9 @@ pub fn labeled_scans(
             let k = step * b + j;
             let scan = set.load_scan(sample_index(seed, k, set.len()))?;
             let scan = subsample(scan, max_points, seed ^ LABELED_SUBSAMPLE, k);
+            let sources = Subsampled { set, max: max_points, seed: seed ^ SOURCE_SUBSAMPLE, k };
             let (_, out) = pipeline
-                .run_sample(seed, k, &scan, set)
+                .run_sample(seed, k, &scan, &sources)
                 .map_err(|e| TrainError::Step { step, what: format!("augmentation: {e}") })?;
             Ok(out)
         })

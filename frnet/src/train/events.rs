@@ -28,6 +28,22 @@ pub struct SemiParts {
     pub pseudo_kept: f64,
     /// Mean teacher confidence (best non-ignore class probability) over the unlabeled points.
     pub teacher_confidence: f64,
+    /// The step's scheduled values: pseudo-label threshold, consistency weight, EMA momentum.
+    pub threshold: f64,
+    pub consistency_weight: f64,
+    pub ema_momentum: f64,
+    /// Per class, the share of the points the teacher assigns to it that passed the threshold
+    /// (`null` where no point chose the class).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub pseudo_kept_class: Vec<Option<f64>>,
+    /// Against the unlabeled scans' ground truth where it exists (a diagnostic: it reaches no
+    /// loss): the kept pseudo-labels' precision, their recall, the teacher's argmax accuracy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pseudo_precision: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pseudo_recall: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub teacher_accuracy: Option<f64>,
 }
 
 /// What a run trains, for the `start` event.
@@ -90,7 +106,10 @@ pub enum Event {
         loss: LossParts,
         #[serde(skip_serializing_if = "Option::is_none")]
         semi: Option<SemiParts>,
+        /// The global gradient norm before clipping, and after it when `loop.grad_clip` is set.
         grad_norm: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        grad_norm_clipped: Option<f64>,
         points: usize,
         points_per_s: f64,
         step_s: f64,

@@ -20,11 +20,11 @@ pub use config::{
 };
 pub use data::{
     labeled_scans, sample_index, subsample, test_interp, test_interp_for, train_pipeline, ScanSet,
-    LABELED_SUBSAMPLE,
+    Subsampled, LABELED_SUBSAMPLE, SOURCE_SUBSAMPLE,
 };
 pub use dataset_spec::{DatasetSpec, SynthSource};
 pub use events::{EvalScores, Event, Observer, RunInfo, SemiParts, EVENTS_SCHEMA};
-pub use objective::{frnet_loss, LossParts};
+pub use objective::{frnet_loss, frnet_loss_pseudo, LossParts};
 pub use presets::{preset_pipeline, PIPELINE_PRESETS};
 pub use supervised::{open_val, SupervisedStep, TrainError, Trainer};
-pub use train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};
+pub use train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};

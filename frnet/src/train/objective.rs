@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use super::LossConfig;
 use crate::batch::Batch;
-use crate::loss::{boundary_loss, cross_entropy, cross_entropy_2d, lovasz_softmax};
+use crate::loss::{boundary_loss, boundary_loss_skipping, cross_entropy, cross_entropy_2d, lovasz_softmax};
 use crate::model::FrnetOutput;
 
 /// The loss terms of one step, for logging.
@@ -37,6 +37,29 @@ pub fn frnet_loss(
     cfg: &LossConfig,
     ignore: u32,
 ) -> Result<(Tensor, LossParts)> {
+    objective(out, batch, cfg, ignore, false)
+}
+
+/// [`frnet_loss`] on scans whose ignore labels mean "unknown" (rejected pseudo-labels in a mixed
+/// scan): ignore points cast no frustum vote ([`crate::loss::frustum_votes`]) and the boundary
+/// loss neither trains the ignore channel nor scores ignore pixels
+/// ([`crate::loss::boundary_loss_skipping`]). CE and Lovász skip ignore in both.
+pub fn frnet_loss_pseudo(
+    out: &FrnetOutput,
+    batch: &Batch,
+    cfg: &LossConfig,
+    ignore: u32,
+) -> Result<(Tensor, LossParts)> {
+    objective(out, batch, cfg, ignore, true)
+}
+
+fn objective(
+    out: &FrnetOutput,
+    batch: &Batch,
+    cfg: &LossConfig,
+    ignore: u32,
+    pseudo: bool,
+) -> Result<(Tensor, LossParts)> {
     let dev = batch.points.device();
     let mut total = Tensor::zeros((), batch.points.dtype(), dev)?;
     let mut parts = LossParts::default();
@@ -47,12 +70,17 @@ pub fn frnet_loss(
         total = (total + (ce * cfg.point_ce)?)?;
     }
     if !out.frustum.is_empty() {
-        let target =
-            batch.pixel_label_tensor()?.ok_or_else(|| candle_core::Error::msg("batch has no labels"))?;
+        let target = batch
+            .pixel_label_tensor_voting(!pseudo)?
+            .ok_or_else(|| candle_core::Error::msg("batch has no labels"))?;
         for (_, logits) in &out.frustum {
             let ce = cross_entropy_2d(logits, &target, ignore, cfg.ce_reduction)?;
             let lz = lovasz_softmax(logits, &target, ignore)?;
-            let bd = boundary_loss(logits, &target)?;
+            let bd = if pseudo {
+                boundary_loss_skipping(logits, &target, ignore)?
+            } else {
+                boundary_loss(logits, &target)?
+            };
             parts.frustum_ce += ce.to_scalar::<f32>()? as f64;
             parts.lovasz += lz.to_scalar::<f32>()? as f64;
             parts.boundary += bd.to_scalar::<f32>()? as f64;

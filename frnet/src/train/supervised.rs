@@ -9,7 +9,7 @@ use mixing::Pipeline;
 
 use super::data::{labeled_scans, train_pipeline, ScanSet};
 use super::events::RunInfo;
-use super::train_loop::{optimise, RunOutcome, StepStats, TrainLoop, TrainStep};
+use super::train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};
 use super::{frnet_loss, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
 use crate::batch::Batch;
 use crate::checkpoint::{self, CheckpointMeta};
@@ -98,14 +98,19 @@ impl SupervisedStep {
             .map_err(|e| TrainError::Step { step, what: e.to_string() })
     }
 
-    /// One optimiser step on `batch` at `lr`: the loss parts and the gradient norm (before clipping).
-    pub fn train_step(&mut self, batch: &Batch, step: u64, lr: f64) -> Result<(LossParts, f64), TrainError> {
+    /// One optimiser step on `batch` at `lr`: the loss parts and the gradient norms.
+    pub fn train_step(
+        &mut self,
+        batch: &Batch,
+        step: u64,
+        lr: f64,
+    ) -> Result<(LossParts, Optimised), TrainError> {
         let fail = |e: candle_core::Error| TrainError::Step { step, what: e.to_string() };
         let out = self.model.forward_t(batch, true).map_err(fail)?;
         let (loss, parts) = frnet_loss(&out, batch, &self.loss, self.model_cfg.ignore_index).map_err(fail)?;
         let describe = || parts.describe();
-        let (_, norm) = optimise(&loss, describe, &mut self.optimizer, self.lp.grad_clip, lr, step)?;
-        Ok((parts, norm))
+        let done = optimise(&loss, describe, &mut self.optimizer, self.lp.grad_clip, lr, step)?;
+        Ok((parts, done))
     }
 }
 
@@ -122,8 +127,14 @@ impl TrainStep for SupervisedStep {
 
     fn step(&mut self, step: u64, lr: f64) -> Result<StepStats, TrainError> {
         let batch = self.batch_for_step(step)?;
-        let (loss, grad_norm) = self.train_step(&batch, step, lr)?;
-        Ok(StepStats { loss, semi: None, grad_norm, points: batch.num_points() })
+        let (loss, done) = self.train_step(&batch, step, lr)?;
+        Ok(StepStats {
+            loss,
+            semi: None,
+            grad_norm: done.grad_norm,
+            grad_norm_clipped: done.grad_norm_clipped,
+            points: batch.num_points(),
+        })
     }
 
     fn eval_models(&self) -> Vec<(&'static str, &Frnet)> {

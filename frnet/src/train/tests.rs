@@ -271,3 +271,43 @@ fn augment_mixer_and_interp_window_reach_the_pipeline() {
     assert_eq!(e.key_name(), Some("augment.mixer"), "{e}");
     assert!(e.to_string().contains("mix3d"), "{e}");
 }
+
+/// `max_points` reaches every scan a sample is built from: a mixing partner is subsampled like
+/// the primary scan, so a FrustumMix output has about one scan's worth of points, not a
+/// full-density partner's region pasted into a subsampled scan.
+#[test]
+fn mixing_partners_are_subsampled_like_the_primary_scan() {
+    let dir = tempfile::tempdir().unwrap();
+    let synth = SynthConfig { sequences: 1, scans_per_sequence: 3, ..Default::default() };
+    crate::synth::write_dataset(&synth, dir.path(), &mut |_, _| {}).unwrap();
+    let data = DataConfig {
+        dataset: DatasetKind::SemanticKitti,
+        root: dir.path().to_path_buf(),
+        train_sequences: Some(vec!["00".into()]),
+        val_sequences: None,
+        max_train_scans: None,
+        max_val_scans: None,
+        max_points: None,
+    };
+    let set = ScanSet::open(&data, crate::data::Split::Train).unwrap();
+    let full = set.load_scan(1).unwrap().len();
+    let max = 400;
+    assert!(full > 20 * max, "{full} points: the scans must be much denser than max_points");
+    let src = Subsampled { set: &set, max: Some(max), seed: 5, k: 9 };
+    let a = mixing::ScanSource::load(&src, 1).unwrap();
+    assert_eq!(a.len(), max);
+    assert_eq!(a, mixing::ScanSource::load(&src, 1).unwrap(), "same (sample, partner), same points");
+    let other = Subsampled { k: 10, ..src };
+    assert_ne!(a, mixing::ScanSource::load(&other, 1).unwrap(), "another sample draws other points");
+    // Through the pipeline: FrustumMix (probability 1) with every partner subsampled.
+    let model = ModelConfig::preset("frnet-tiny", DatasetKind::SemanticKitti).unwrap();
+    let aug = AugmentConfig { train: "authors-train".into(), range_interp: false, ..Default::default() };
+    let pipeline = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap();
+    let lp = LoopConfig { batch_size: 2, ..Default::default() };
+    for step in 0..3 {
+        for scan in labeled_scans(&set, &pipeline, &lp, Some(max), step).unwrap() {
+            let made = scan.created_count();
+            assert!(scan.len() - made <= 2 * max, "step {step}: {} points from sources of {max}", scan.len());
+        }
+    }
+}

@@ -32,6 +32,11 @@ pub trait TrainStep {
     fn save(&self, dir: &Path, meta: &CheckpointMeta) -> Result<(), TrainError>;
     /// Reads back what [`TrainStep::save`] wrote.
     fn restore(&mut self, dir: &Path) -> Result<(), TrainError>;
+    /// Continues from supervised checkpoint `dir` (a burn-in): its model and optimiser become
+    /// this step's trained model and optimiser. A supervised step restores it.
+    fn continue_from(&mut self, dir: &Path) -> Result<(), TrainError> {
+        self.restore(dir)
+    }
 }
 
 /// The numbers of one step.
@@ -40,6 +45,8 @@ pub struct StepStats {
     pub loss: LossParts,
     pub semi: Option<SemiParts>,
     pub grad_norm: f64,
+    /// The norm after clipping (with `loop.grad_clip`).
+    pub grad_norm_clipped: Option<f64>,
     pub points: usize,
 }
 
@@ -58,6 +65,15 @@ impl RunOutcome {
     }
 }
 
+/// What [`optimise`] measured: the loss, and the global gradient norm before clipping and (with
+/// `loop.grad_clip`) after it, measured again on the clipped gradients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Optimised {
+    pub loss: f64,
+    pub grad_norm: f64,
+    pub grad_norm_clipped: Option<f64>,
+}
+
 /// Backward, gradient clipping, the non-finite guard and the optimiser step: the end of every
 /// kind of step. `describe` names the loss terms when the loss is not finite.
 pub fn optimise(
@@ -67,7 +83,7 @@ pub fn optimise(
     grad_clip: Option<f64>,
     lr: f64,
     step: u64,
-) -> Result<(f64, f64), TrainError> {
+) -> Result<Optimised, TrainError> {
     let fail = |e: candle_core::Error| TrainError::Step { step, what: e.to_string() };
     let value = total.to_scalar::<f32>().map_err(fail)? as f64;
     if !value.is_finite() {
@@ -79,8 +95,15 @@ pub fn optimise(
     if !norm.is_finite() {
         return Err(TrainError::Step { step, what: format!("the gradient norm is {norm}; stopping") });
     }
+    let grad_norm_clipped = match grad_clip {
+        Some(max) if norm > max => {
+            Some(clip_grad_norm(&mut grads, optimizer.params(), f64::INFINITY).map_err(fail)?)
+        }
+        Some(_) => Some(norm),
+        None => None,
+    };
     optimizer.step(&grads, lr).map_err(fail)?;
-    Ok((value, norm))
+    Ok(Optimised { loss: value, grad_norm: norm, grad_norm_clipped })
 }
 
 /// The loop around a [`TrainStep`].
@@ -97,6 +120,9 @@ pub struct TrainLoop {
     schedule: OneCycle,
     /// Optimiser steps done.
     pub step: u64,
+    /// Where [`TrainLoop::run`] stops (and validates and saves as at an end): `loop.steps`
+    /// unless [`TrainLoop::stop_at`] set it earlier (a burn-in runs the first W steps of a run).
+    end: u64,
     best: Option<f64>,
     /// Bytes of `events.jsonl` to keep when the run starts (0: a fresh run).
     keep_events: u64,
@@ -127,6 +153,7 @@ impl TrainLoop {
             interp,
             schedule: OneCycle::new(cfg.schedule, cfg.train.steps),
             step: 0,
+            end: cfg.train.steps,
             best: None,
             keep_events: 0,
             log: None,
@@ -174,6 +201,20 @@ impl TrainLoop {
         Ok(())
     }
 
+    /// Starts a fresh run (new events, no best yet) at `step`, from a state the caller has put
+    /// into its [`TrainStep`]: a semi run after its burn-in, a run from given weights.
+    pub fn start_at(&mut self, step: u64) {
+        self.step = step;
+        self.best = None;
+        self.keep_events = 0;
+    }
+
+    /// Stops [`TrainLoop::run`] after `end` steps (at most `loop.steps`), with the validation
+    /// and `last` checkpoint of an end; the learning-rate schedule stays the whole run's.
+    pub fn stop_at(&mut self, end: u64) {
+        self.end = end.min(self.cfg.steps);
+    }
+
     fn emit(&mut self, obs: &mut dyn Observer, event: Event) -> Result<(), TrainError> {
         if let Some(log) = &mut self.log {
             log.write(&event)?;
@@ -207,7 +248,7 @@ impl TrainLoop {
     ) -> Result<RunOutcome, TrainError> {
         let start = Instant::now();
         self.start(steps, obs)?;
-        let total = self.cfg.steps;
+        let total = self.end;
         while self.step < total {
             self.one_step(steps, obs)?;
         }
@@ -230,7 +271,7 @@ impl TrainLoop {
         let stats = steps.step(self.step, lr)?;
         let step_s = t0.elapsed().as_secs_f64();
         self.step += 1;
-        let (s, total) = (self.step, self.cfg.steps);
+        let (s, total) = (self.step, self.end);
         if policy::logs(s, total, &self.cfg) {
             let ev = Event::Step {
                 step: s,
@@ -238,6 +279,7 @@ impl TrainLoop {
                 loss: stats.loss,
                 semi: stats.semi,
                 grad_norm: stats.grad_norm,
+                grad_norm_clipped: stats.grad_norm_clipped,
                 points: stats.points,
                 points_per_s: stats.points as f64 / step_s,
                 step_s,

@@ -17,6 +17,9 @@ mod step;
 #[cfg(test)]
 mod tests;
 
+#[cfg(test)]
+mod protocol_tests;
+
 use std::path::Path;
 
 use candle_core::Device;
@@ -61,6 +64,8 @@ pub struct MeanTeacherStep {
     pub(crate) view: Pipeline,
     pub(crate) mixers: Mixers,
     pub(crate) device: Device,
+    /// The step the teacher started at (`semi.burn_in`, else 0): the schedules count from it.
+    pub(crate) start: u64,
 }
 
 /// The unsup view of §11 (flip, rotate ±45°, scale, translate) with RangeInterpolation when
@@ -92,8 +97,18 @@ impl MeanTeacherStep {
         let student_eval = inference_model(&student_vars, model_cfg, &device).map_err(config("model"))?;
         let optimizer = AdamW::new(&student_vars, cfg.optimizer).map_err(config("optimizer"))?;
         let pipeline = train_pipeline(&cfg.augment, kind, model_cfg).map_err(TrainError::Config)?;
+        let semi = cfg.semi.clone().unwrap_or_default();
+        if let Some(dir) = &semi.init_student {
+            load_model(dir, model_cfg, &student_vars, "semi.init_student")?;
+            copy_weights(&teacher_vars, &student_vars).map_err(config("teacher"))?;
+        }
+        if let Some(dir) = &semi.init_teacher {
+            load_model(dir, model_cfg, &teacher_vars, "semi.init_teacher")?;
+        }
         Ok(Self {
-            semi: cfg.semi.clone().unwrap_or_default(),
+            start: semi.burn_in,
+            mixers: Mixers::new(model_cfg, kind, &semi.laser_mix_bands),
+            semi,
             loss: cfg.loss,
             lp: cfg.train,
             max_points: cfg.dataset.max_points,
@@ -108,10 +123,24 @@ impl MeanTeacherStep {
             unlabeled,
             pipeline,
             view: unlabeled_view(cfg, model_cfg)?,
-            mixers: Mixers::new(model_cfg, kind),
             device,
         })
     }
+}
+
+/// `dir/model.safetensors` into `vars`, after checking that `dir` holds a model of `model_cfg`.
+fn load_model(
+    dir: &Path,
+    model_cfg: &ModelConfig,
+    vars: &VarMap,
+    key: &'static str,
+) -> Result<(), TrainError> {
+    let saved: ModelConfig = checkpoint::read_config(dir)?;
+    if &saved != model_cfg {
+        let why = format!("{}: holds another model than this run's [model]", dir.display());
+        return Err(TrainError::Config(frnet::config_error::ConfigError::key(key, why)));
+    }
+    Ok(checkpoint::load_weights(dir, vars)?)
 }
 
 impl TrainStep for MeanTeacherStep {
@@ -148,5 +177,12 @@ impl TrainStep for MeanTeacherStep {
         checkpoint::load_weights_from(dir, STUDENT_FILE, &self.student_vars)?;
         checkpoint::load_optimizer(dir, &mut self.optimizer)?;
         Ok(())
+    }
+
+    /// The burn-in's student and optimiser continue; the teacher starts as a full copy of it.
+    fn continue_from(&mut self, dir: &Path) -> Result<(), TrainError> {
+        load_model(dir, &self.model_cfg, &self.student_vars, "semi.burn_in")?;
+        checkpoint::load_optimizer(dir, &mut self.optimizer)?;
+        copy_weights(&self.teacher_vars, &self.student_vars).map_err(config("teacher"))
     }
 }

@@ -5,7 +5,8 @@ use candle_core::{Tensor, D};
 use frnet::batch::Batch;
 use frnet::model::Frnet;
 use frnet::train::{
-    frnet_loss, labeled_scans, optimise, sample_index, subsample, SemiParts, StepStats, TrainError,
+    frnet_loss, frnet_loss_pseudo, labeled_scans, optimise, sample_index, subsample, SemiParts, StepStats,
+    TrainError,
 };
 use mixing::Scan;
 use rayon::prelude::*;
@@ -13,7 +14,7 @@ use rayon::prelude::*;
 use super::ema::ema_update;
 use super::MeanTeacherStep;
 use crate::mix::mix_pair;
-use crate::pseudo_label::pseudo_labels;
+use crate::pseudo_label::{pseudo_labels, PseudoStats};
 
 /// Seed streams, each xor-ed into `loop.seed`: the labeled draws are the supervised step's own
 /// (so `fraction = 1` samples as it does), the others are independent of them.
@@ -39,22 +40,38 @@ impl MeanTeacherStep {
     /// The `batch_size · unlabeled_ratio` unlabeled scans of `step`, labels dropped, in the
     /// view teacher and student share.
     pub fn unlabeled_scans(&self, step: u64) -> Result<Vec<Scan>, TrainError> {
+        Ok(self.unlabeled_batch(step)?.0)
+    }
+
+    /// [`Self::unlabeled_scans`] and, when every one has labels on disk, their ground truth
+    /// per point in batch order (ignore for points the view created). The ground truth is held
+    /// apart from the scans: it only feeds [`PseudoStats`], never a loss.
+    pub fn unlabeled_batch(&self, step: u64) -> Result<(Vec<Scan>, Option<Vec<u32>>), TrainError> {
         let n = (self.lp.batch_size * self.semi.unlabeled_ratio) as u64;
         let seed = self.lp.seed;
+        let ignore = self.model_cfg.ignore_index;
         let none: Vec<Scan> = Vec::new();
-        (0..n)
+        let out = (0..n)
             .into_par_iter()
             .map(|j| {
                 let k = step * n + j;
                 let err = |what: String| TrainError::Step { step, what };
                 let i = sample_index(seed ^ UNLABELED_ORDER, k, self.unlabeled.len());
-                let mut scan = self.unlabeled.load_scan(i)?;
-                (scan.semantic, scan.instance) = (None, None);
-                let scan = subsample(scan, self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
+                let scan =
+                    subsample(self.unlabeled.load_scan(i)?, self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
+                let mut scan = Scan { instance: None, ..scan };
+                let truth = scan.semantic.take();
                 let out = self.view.run_sample(seed ^ UNLABELED_VIEW, k, &scan, &none);
-                Ok(out.map_err(|e| err(format!("unlabeled view: {e}")))?.1)
+                let out = out.map_err(|e| err(format!("unlabeled view: {e}")))?.1;
+                let truth = truth.map(|t| {
+                    (0..out.len()).map(|p| if out.is_created(p) { ignore } else { t[p] }).collect::<Vec<_>>()
+                });
+                Ok((out, truth))
             })
-            .collect()
+            .collect::<Result<Vec<_>, TrainError>>()?;
+        let truth_known = out.iter().all(|(_, t)| t.is_some());
+        let truth = truth_known.then(|| out.iter().flat_map(|(_, t)| t.iter().flatten().copied()).collect());
+        Ok((out.into_iter().map(|(s, _)| s).collect(), truth))
     }
 
     fn batch(&self, scans: &[Scan], step: u64) -> Result<Batch, TrainError> {
@@ -90,8 +107,9 @@ impl MeanTeacherStep {
         let fail = fail(step);
         let semi = self.semi.clone();
         let ignore = self.model_cfg.ignore_index;
+        let sched = semi.scheduled(step.saturating_sub(self.start));
         let lab_scans = labeled_scans(&self.labeled, &self.pipeline, &self.lp, self.max_points, step)?;
-        let mut unl_scans = self.unlabeled_scans(step)?;
+        let (mut unl_scans, truth) = self.unlabeled_batch(step)?;
         let lab = self.batch(&lab_scans, step)?;
         let unl = self.batch(&unl_scans, step)?;
 
@@ -100,9 +118,11 @@ impl MeanTeacherStep {
             .and_then(|t| t.detach().contiguous())
             .map_err(&fail)?;
         let probs: Vec<f32> = t_unl.flatten_all().and_then(|t| t.to_vec1()).map_err(&fail)?;
-        let labels = pseudo_labels(&probs, self.model_cfg.num_classes, semi.threshold, ignore);
+        let classes = self.model_cfg.num_classes;
+        let labels = pseudo_labels(&probs, classes, sched.threshold, ignore);
         let kept = labels.iter().filter(|&&l| l != ignore).count() as f64 / labels.len().max(1) as f64;
-        let confidence = mean_confidence(&probs, self.model_cfg.num_classes, ignore as usize);
+        let confidence = mean_confidence(&probs, classes, ignore as usize);
+        let stats = PseudoStats::of(&probs, classes, ignore, &labels, truth.as_deref());
         for (b, scan) in unl_scans.iter_mut().enumerate() {
             scan.semantic = Some(labels[unl.offsets[b]..unl.offsets[b + 1]].to_vec());
         }
@@ -117,13 +137,14 @@ impl MeanTeacherStep {
         if semi.mix_weight > 0.0 {
             let mix_batch = self.batch(&self.mixed_scans(step, &lab_scans, &unl_scans)?, step)?;
             let out = self.student.forward_t(&mix_batch, true).map_err(&fail)?;
-            let (mix, parts) = frnet_loss(&out, &mix_batch, &self.loss, ignore).map_err(&fail)?;
+            // Rejected pseudo-labels are unknown here, not the ignore class (semi/README.md).
+            let (mix, parts) = frnet_loss_pseudo(&out, &mix_batch, &self.loss, ignore).map_err(&fail)?;
             mix_v = parts.total;
             total = (total + (mix * semi.mix_weight).map_err(&fail)?).map_err(&fail)?;
         }
 
         // Mean-teacher consistency over the labeled and unlabeled batches (teacher detached).
-        if semi.consistency_weight > 0.0 {
+        if sched.consistency_weight > 0.0 {
             let s_lab = out_lab
                 .points
                 .clone()
@@ -136,12 +157,12 @@ impl MeanTeacherStep {
             let teacher = Tensor::cat(&[&t_lab, &t_unl], 0).map(|t| t.detach()).map_err(&fail)?;
             let mse = student.and_then(|s| (s - teacher)?.sqr()?.mean_all()).map_err(&fail)?;
             cons_v = mse.to_scalar::<f32>().map_err(&fail)? as f64;
-            total = (total + (mse * semi.consistency_weight).map_err(&fail)?).map_err(&fail)?;
+            total = (total + (mse * sched.consistency_weight).map_err(&fail)?).map_err(&fail)?;
         }
 
         let describe = || format!("supervised {}, mixed {mix_v}, consistency {cons_v}", sup_parts.total);
-        let (loss, grad_norm) = optimise(&total, describe, &mut self.optimizer, self.lp.grad_clip, lr, step)?;
-        ema_update(&self.teacher_vars, &self.student_vars, semi.ema_momentum).map_err(&fail)?;
+        let done = optimise(&total, describe, &mut self.optimizer, self.lp.grad_clip, lr, step)?;
+        ema_update(&self.teacher_vars, &self.student_vars, sched.ema_momentum).map_err(&fail)?;
         let points = lab.num_points() + unl.num_points();
         let semi = SemiParts {
             sup: sup_parts.total,
@@ -149,11 +170,19 @@ impl MeanTeacherStep {
             consistency: cons_v,
             pseudo_kept: kept,
             teacher_confidence: confidence,
+            threshold: sched.threshold as f64,
+            consistency_weight: sched.consistency_weight,
+            ema_momentum: sched.ema_momentum,
+            pseudo_kept_class: stats.kept_by_class,
+            pseudo_precision: stats.precision,
+            pseudo_recall: stats.recall,
+            teacher_accuracy: stats.teacher_accuracy,
         };
         Ok(StepStats {
-            loss: frnet::train::LossParts { total: loss, ..sup_parts },
+            loss: frnet::train::LossParts { total: done.loss, ..sup_parts },
             semi: Some(semi),
-            grad_norm,
+            grad_norm: done.grad_norm,
+            grad_norm_clipped: done.grad_norm_clipped,
             points,
         })
     }

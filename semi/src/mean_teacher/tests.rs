@@ -23,7 +23,7 @@ fn data() -> &'static Path {
     .path()
 }
 
-fn run_cfg(out: &Path, mixer: &str, semi: &str) -> SemiRunConfig {
+pub(super) fn run_cfg(out: &Path, mixer: &str, semi: &str) -> SemiRunConfig {
     let text = format!(
         r#"
 output = "{out}"
@@ -54,11 +54,11 @@ threshold = 0.0
     SemiRunConfig::from_toml(&text, "test.toml").unwrap()
 }
 
-fn semi_of(cfg: &mut SemiRunConfig) -> &mut crate::SemiConfig {
+pub(super) fn semi_of(cfg: &mut SemiRunConfig) -> &mut crate::SemiConfig {
     cfg.semi.as_mut().unwrap()
 }
 
-fn vars(v: &VarMap) -> std::collections::BTreeMap<String, Vec<f32>> {
+pub(super) fn vars(v: &VarMap) -> std::collections::BTreeMap<String, Vec<f32>> {
     let data = v.data().lock().unwrap();
     data.iter().map(|(n, t)| (n.clone(), t.as_tensor().flatten_all().unwrap().to_vec1().unwrap())).collect()
 }
@@ -73,16 +73,20 @@ fn mt_step(cfg: &SemiRunConfig) -> MeanTeacherStep {
     MeanTeacherStep::new(cfg, &model, split.labeled_set(&train), split.unlabeled_set(&train)).unwrap()
 }
 
-fn json_lines(path: &Path) -> Vec<serde_json::Value> {
+pub(super) fn json_lines(path: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(path).unwrap();
     text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 #[test]
 fn every_mixer_runs_end_to_end() {
-    for (mixer, extra) in
-        [("frustum_mix", ""), ("laser_mix", ""), ("polar_mix", "unlabeled_ratio = 2"), ("none", "")]
-    {
+    for (mixer, extra) in [
+        ("frustum_mix", ""),
+        ("laser_mix", ""),
+        ("polar_mix", "unlabeled_ratio = 2"),
+        ("identity", ""),
+        ("none", ""),
+    ] {
         let dir = tempfile::tempdir().unwrap();
         let cfg = run_cfg(dir.path(), mixer, extra);
         let mut run = SemiRun::new(cfg).unwrap();
@@ -128,7 +132,7 @@ fn every_mixer_runs_end_to_end() {
 }
 
 /// Events without their timing fields, for comparing two runs.
-fn untimed(mut events: Vec<serde_json::Value>) -> Vec<serde_json::Value> {
+pub(super) fn untimed(mut events: Vec<serde_json::Value>) -> Vec<serde_json::Value> {
     for e in &mut events {
         if let Some(o) = e.as_object_mut() {
             for k in ["step_s", "points_per_s", "seconds", "elapsed_s"] {
