@@ -22,6 +22,9 @@ fn first_seed<'a>(summary: &'a Summary) -> Vec<(&'a str, &'a ResultRecord)> {
         .collect()
 }
 
+/// Which curve of a record a chart draws.
+type SeriesOf = dyn Fn(&ResultRecord) -> &Vec<(u64, f64)>;
+
 pub fn write_plots(out: &Path, summary: &Summary) -> Result<Vec<PathBuf>, String> {
     let dir = out.join("plots");
     let runs = first_seed(summary);
@@ -59,7 +62,7 @@ pub fn write_plots(out: &Path, summary: &Summary) -> Result<Vec<PathBuf>, String
         .and_then(|_| bar_chart(&paths[2], title, &format!("{metric} (%), mean ± std over seeds"), &bars))
         .map_err(|e| e.to_string())?;
     let mut paths = paths.to_vec();
-    let semi: [(&str, &str, &dyn Fn(&ResultRecord) -> &Vec<(u64, f64)>); 3] = [
+    let semi: [(&str, &str, &SeriesOf); 3] = [
         ("teacher_confidence", "teacher confidence on unlabeled points (%)", &|r| &r.curve.confidence),
         ("pseudo_kept", "pseudo-labels kept (%)", &|r| &r.curve.kept),
         ("pseudo_precision", "kept pseudo-label precision (%)", &|r| &r.curve.precision),
