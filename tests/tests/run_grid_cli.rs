@@ -71,6 +71,26 @@ fn run_shipped(name: &str) {
     for png in ["learning_curves.png", "loss.png", "bars.png"] {
         assert!(is_png(&out.join("plots").join(png)), "{name}: plots/{png} is not a PNG");
     }
+    if name.starts_with("semi_") {
+        // The mean-teacher cells plot their pseudo-labels (pseudo_precision.png too once a
+        // pseudo-label passes the threshold, which a 1-step burn-in does not reach) and score
+        // them against the synthetic ground truth.
+        for png in ["teacher_confidence.png", "pseudo_kept.png"] {
+            assert!(is_png(&out.join("plots").join(png)), "{name}: plots/{png} is not a PNG");
+        }
+        let laser = results.iter().find(|r| r["axes"]["semi.mixer"] == "laser_mix").unwrap();
+        let dir =
+            out.join("cells").join(laser["cell"].as_str().unwrap()).join(format!("seed-{}", laser["seed"]));
+        let events = lines(&dir.join("events.jsonl"));
+        let steps: Vec<_> = events.iter().filter(|e| e["type"] == "step").collect();
+        assert!(steps.iter().all(|e| e["semi"]["teacher_accuracy"].is_f64()), "{name}: {:?}", steps.first());
+        // One burn-in per split and seed, shared by the split's four rows.
+        let splits: std::collections::BTreeSet<String> =
+            results.iter().map(|r| format!("{}/{}", r["axes"]["semi.fraction"], r["seed"])).collect();
+        let burn_ins = std::fs::read_dir(out.join("burn_in")).map_or(0, |d| d.count());
+        assert_eq!(burn_ins, splits.len(), "{name}: burn-ins for {splits:?}");
+        assert!(summary.contains("## Paired differences against the first row"), "{name}: {summary}");
+    }
     eprintln!("{name}: {cells} cells at smoke scale in {:.1} s", start.elapsed().as_secs_f64());
 }
 

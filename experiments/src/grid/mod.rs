@@ -17,6 +17,7 @@
 
 pub mod config;
 pub mod doc;
+pub mod estimate;
 pub mod exec;
 pub mod names;
 pub mod paired;

@@ -83,6 +83,20 @@ pub fn dry_run(plan: &Plan) -> String {
             cfg.run.dataset.summary()
         ));
     }
+    let pending: Vec<CellPlan> = plan
+        .cells
+        .iter()
+        .flat_map(|c| c.cfg.seeds.iter().map(move |&s| (c, s)))
+        .filter(|(c, s)| super::results::read_result(&result_path(out, &c.name, *s)).is_none())
+        .map(|(cell, seed)| CellPlan { cell, seed, dir: out })
+        .collect();
+    if let Some(s) = super::estimate::expected_seconds(&pending, true) {
+        let runs = pending.len();
+        text.push_str(&format!(
+            "expected: {} for {runs} pending runs on a 2-core AMD EPYC\n",
+            super::estimate::human(s)
+        ));
+    }
     text
 }
 
@@ -190,6 +204,15 @@ pub fn run_grid(
     }
     write_grid_toml(plan)?;
     let skipped = dirs.len() - pending.len();
+    if !quiet && !pending.is_empty() {
+        if let Some(s) = super::estimate::expected_seconds(&pending, true) {
+            eprintln!(
+                "{} runs to go: expected {} on a 2-core AMD EPYC (measured step times; other machines differ)",
+                pending.len(),
+                super::estimate::human(s)
+            );
+        }
+    }
     exec.prepare(&pending)?;
     let multi = MultiProgress::new();
     let cells_bar = multi.add(progress::bar(pending.len() as u64, "cells", quiet));

@@ -103,7 +103,14 @@ fn expands_in_file_order() {
     let p = plan(&src, &[]).unwrap();
     assert_eq!(names(&p)[..2], ["fraction=1.0,mixer=none", "fraction=1.0,mixer=laser_mix"]);
     let d = dry_run(&p);
-    assert_eq!(d.lines().count(), 4);
+    assert_eq!(d.lines().count(), 5);
+    // 4 pending runs of 3 steps (2 supervised, 2 mean-teacher) and their 3-step validations
+    // of 40 scans... on frnet-cpu's measured costs, plus the synthetic data (6 × 40 scans).
+    let last = d.lines().last().unwrap();
+    assert!(
+        last.starts_with("expected: about ") && last.ends_with(" for 4 pending runs on a 2-core AMD EPYC"),
+        "{last}"
+    );
     assert!(d.contains("mixer laser_mix, fraction 1, 3 steps, synthetic kitti64 6x40  [pending]"), "{d}");
 }
 
