@@ -64,8 +64,10 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
     let dir = run.output.clone();
     let last = dir.join("checkpoints").join("last");
     let id_path = dir.join(IDENTITY_FILE);
-    let io =
-        |path: &Path, e: std::io::Error| SemiError::File { path: path.to_path_buf(), what: e.to_string() };
+    let file = |path: &Path, e: &dyn std::fmt::Display| SemiError::File {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    };
     match std::fs::read_to_string(&id_path) {
         Ok(saved) if saved != identity => {
             let what = "holds another burn-in (a hash collision); remove the folder".to_string();
@@ -73,9 +75,8 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
         }
         Ok(_) => {}
         Err(_) => {
-            std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
-            frnet::data::io::atomic_write(&id_path, identity.as_bytes())
-                .map_err(|e| SemiError::File { path: id_path.clone(), what: e.to_string() })?;
+            std::fs::create_dir_all(&dir).map_err(|e| file(&dir, &e))?;
+            frnet::data::io::atomic_write(&id_path, identity.as_bytes()).map_err(|e| file(&id_path, &e))?;
         }
     }
     let done = |dir: &Path| dir.join(META_FILE).is_file() && read_meta(dir).is_ok_and(|m| m.step >= steps);

@@ -68,9 +68,7 @@ fn burn_in_is_trained_once_shared_by_every_arm_and_retrained_when_its_settings_c
     let weights =
         |arm: &str| std::fs::read(root.path().join(arm).join("checkpoints/last/model.safetensors")).unwrap();
     assert!(weights("none") == weights("plain"), "the burn-in changed Sup.-only");
-    // The semi arms' teacher started as the burned-in student: their first step's
-    // consistency term is measured against an identical model, so it is tiny but the arms
-    // still differ from Sup.-only afterwards.
+    // After the shared burn-in the mean teacher trains on: its arm ends elsewhere.
     assert!(weights("laser_mix") != weights("none"));
 }
 
