@@ -39,6 +39,7 @@ mod range_image;
 pub mod range_interp;
 mod scan;
 mod sensor;
+pub mod subsample;
 #[cfg(test)]
 mod test_util;
 
@@ -60,6 +61,7 @@ pub use range_image::RangeImage;
 pub use range_interp::{RangeInterp, Window};
 pub use scan::Scan;
 pub use sensor::SensorProfile;
+pub use subsample::{Subsample, SubsamplePlan};
 
 /// The README's example runs as a doc test, so it cannot go stale.
 #[cfg(doctest)]

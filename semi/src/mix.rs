@@ -8,7 +8,8 @@ use rand::Rng;
 
 use crate::MixerKind;
 
-/// Both mixes of `(labeled, pseudo)`: `(mix(labeled, pseudo), mix(pseudo, labeled))`.
+/// Both mixes of `(labeled, pseudo)`: `(mix(labeled, pseudo), mix(pseudo, labeled))`, and the
+/// one plan both applied (as JSON; `None` for [`MixerKind::Identity`], which draws none).
 /// `None` for [`MixerKind::None`].
 ///
 /// One plan is drawn on `(labeled, pseudo)` and applied both ways, so the two mixes are
@@ -21,26 +22,31 @@ pub fn mix_pair<R: Rng + ?Sized>(
     rng: &mut R,
     labeled: &Scan,
     pseudo: &Scan,
-) -> Result<Option<(Scan, Scan)>, String> {
+) -> Result<Option<MixedPair>, String> {
     let strip = |s: &Scan| Scan { instance: None, ..s.clone() };
     let (a, b) = (strip(labeled), strip(pseudo));
-    fn both<M: Mixer, R: Rng + ?Sized>(
-        m: &M,
-        rng: &mut R,
-        a: &Scan,
-        b: &Scan,
-    ) -> mixing::Result<(Scan, Scan)> {
+    fn both<M: Mixer, R: Rng + ?Sized>(m: &M, rng: &mut R, a: &Scan, b: &Scan) -> mixing::Result<MixedPair> {
         let plan = m.sample(rng, a, b)?;
-        Ok((m.apply(&plan, a, b)?, m.apply(&plan, b, a)?))
+        let (first, second) = (m.apply(&plan, a, b)?, m.apply(&plan, b, a)?);
+        let plan = Some(serde_json::to_value(&plan).expect("plans serialise"));
+        Ok(MixedPair { first, second, plan })
     }
     let out = match kind {
         MixerKind::None => return Ok(None),
-        MixerKind::Identity => Ok((a, b)),
+        MixerKind::Identity => Ok(MixedPair { first: a, second: b, plan: None }),
         MixerKind::FrustumMix => both(&mixers.frustum, rng, &a, &b),
         MixerKind::LaserMix => both(&mixers.laser, rng, &a, &b),
         MixerKind::PolarMix => both(&mixers.polar, rng, &a, &b),
     };
     out.map(Some).map_err(|e| format!("{}: {e}", kind.name()))
+}
+
+/// What [`mix_pair`] made of one pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MixedPair {
+    pub first: Scan,
+    pub second: Scan,
+    pub plan: Option<serde_json::Value>,
 }
 
 /// The configured mixers: FrustumMix on the model's grid, LaserMix over the sensor's pitch
@@ -98,16 +104,17 @@ mod tests {
         };
         let mut none = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         assert!(mix_pair(MixerKind::None, &mixers, &mut none, &a, &b).unwrap().is_none());
-        let (i1, i2) = mix_pair(MixerKind::Identity, &mixers, &mut none, &a, &b).unwrap().unwrap();
+        let id = mix_pair(MixerKind::Identity, &mixers, &mut none, &a, &b).unwrap().unwrap();
         assert_eq!(
-            (i1, i2),
-            (Scan { instance: None, ..a.clone() }, b.clone()),
+            (id.first, id.second, id.plan),
+            (Scan { instance: None, ..a.clone() }, b.clone(), None),
             "identity: the scans themselves"
         );
         for kind in [MixerKind::FrustumMix, MixerKind::LaserMix, MixerKind::PolarMix] {
             for seed in 0..4 {
                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-                let (m1, m2) = mix_pair(kind, &mixers, &mut rng, &a, &b).unwrap().unwrap();
+                let MixedPair { first: m1, second: m2, plan } =
+                    mix_pair(kind, &mixers, &mut rng, &a, &b).unwrap().unwrap();
                 for (m, pasted_from_b) in [(&m1, true), (&m2, false)] {
                     let sem = m.semantic.as_ref().unwrap();
                     for (i, p) in m.xyzi.iter().enumerate() {
@@ -120,8 +127,9 @@ mod tests {
                     }
                 }
                 let mut again = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-                let (r1, r2) = mix_pair(kind, &mixers, &mut again, &a, &b).unwrap().unwrap();
-                assert_eq!((r1, r2), (m1, m2), "{kind:?}: same seed, same mixes");
+                let r = mix_pair(kind, &mixers, &mut again, &a, &b).unwrap().unwrap();
+                assert_eq!((r.first, r.second), (m1, m2), "{kind:?}: same seed, same mixes");
+                assert_eq!(r.plan, plan, "{kind:?}: same seed, same plan");
             }
         }
     }

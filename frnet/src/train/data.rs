@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 
 use rayon::prelude::*;
 
+use super::plans::{self, ScanPlan};
 use super::presets::{self, preset_pipeline};
 use super::{AugmentConfig, DataConfig, LoopConfig, TrainError};
 use crate::config_error::ConfigError;
@@ -94,15 +95,10 @@ pub fn sample_index(seed: u64, k: u64, len: usize) -> usize {
 pub const LABELED_SUBSAMPLE: u64 = 0x005e_ed0f_9017;
 
 /// Keeps `max` random points of `scan` (sorted, so the scan order stays), drawn from stream
-/// `(seed, k)`.
+/// `(seed, k)`: [`mixing::Subsample`] with the plan [`super::plans::budget`] records.
 pub fn subsample(scan: Scan, max: Option<usize>, seed: u64, k: u64) -> Scan {
-    match max.filter(|&m| m < scan.len()) {
-        Some(max) => {
-            let mut rng = mixing::sample_rng(seed, k);
-            let mut keep = rand::seq::index::sample(&mut rng, scan.len(), max).into_vec();
-            keep.sort_unstable();
-            scan.select(&keep)
-        }
+    match super::plans::budget(max, seed, k).filter(|p| p.keep < scan.len()) {
+        Some(plan) => scan.select(&plan.indices(scan.len())),
         None => scan,
     }
 }
@@ -135,28 +131,35 @@ impl<S: ScanSource + ?Sized> ScanSource for Subsampled<'_, S> {
 
 /// The `loop.batch_size` labeled scans of `step` from `set` (also the mixers' source), each
 /// subsampled to `max_points` and run through `pipeline` with its own stream, on all cores. The
-/// pipeline's source scans are subsampled to `max_points` too ([`Subsampled`]).
+/// pipeline's source scans are subsampled to `max_points` too ([`Subsampled`]). With each scan,
+/// the record that replays it through the `labeled` replay pipeline.
 pub fn labeled_scans(
     set: &ScanSet,
     pipeline: &Pipeline,
     lp: &LoopConfig,
     max_points: Option<usize>,
     step: u64,
-) -> Result<Vec<Scan>, TrainError> {
+) -> Result<(Vec<Scan>, Vec<ScanPlan>), TrainError> {
     let (b, seed) = (lp.batch_size as u64, lp.seed);
-    (0..b)
+    let out = (0..b)
         .into_par_iter()
         .map(|j| {
             let k = step * b + j;
-            let scan = set.load_scan(sample_index(seed, k, set.len()))?;
-            let scan = subsample(scan, max_points, seed ^ LABELED_SUBSAMPLE, k);
+            let i = sample_index(seed, k, set.len());
+            let scan = subsample(set.load_scan(i)?, max_points, seed ^ LABELED_SUBSAMPLE, k);
             let sources = Subsampled { set, max: max_points, seed: seed ^ SOURCE_SUBSAMPLE, k };
-            let (_, out) = pipeline
+            let (plan, out) = pipeline
                 .run_sample(seed, k, &scan, &sources)
                 .map_err(|e| TrainError::Step { step, what: format!("augmentation: {e}") })?;
-            Ok(out)
+            let own = plans::budget(max_points, seed ^ LABELED_SUBSAMPLE, k);
+            let partner =
+                |index: usize| plans::budget(max_points, seed ^ SOURCE_SUBSAMPLE, (k << 32) ^ index as u64);
+            let record =
+                plans::scan_plan("labeled", plans::files(&set.refs, i, true), own, plan, &set.refs, partner);
+            Ok((out, record))
         })
-        .collect()
+        .collect::<Result<Vec<_>, TrainError>>()?;
+    Ok(out.into_iter().unzip())
 }
 
 /// The authors' test-time RangeInterpolation for `dataset` (design §5.6): 1×3 window on the

@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::{LossParts, TrainError};
+use super::{LossParts, StepPlans, TrainError};
 use crate::eval::EvalReport;
 use crate::model::ModelConfig;
 
-/// The version of the event schema, written in every `start` event.
-pub const EVENTS_SCHEMA: u32 = 2;
+/// The version of the event schema, written in every `start` event (3: `plans` events).
+pub const EVENTS_SCHEMA: u32 = 3;
 
 /// The mean-teacher part of a step.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -113,6 +113,13 @@ pub enum Event {
         points: usize,
         points_per_s: f64,
         step_s: f64,
+    },
+    /// What optimiser step `step` (the `step` event's number) trained on: plans that
+    /// `experiments augment --plan` replays (see [`super::plans`]). Written every step.
+    Plans {
+        step: u64,
+        #[serde(flatten)]
+        plans: StepPlans,
     },
     /// A validation of `model` (`student` or `teacher`).
     Eval {

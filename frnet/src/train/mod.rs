@@ -7,6 +7,7 @@ mod data;
 mod dataset_spec;
 mod events;
 mod objective;
+pub mod plans;
 pub mod policy;
 mod presets;
 mod supervised;
@@ -25,6 +26,7 @@ pub use data::{
 pub use dataset_spec::{DatasetSpec, SynthSource};
 pub use events::{EvalScores, Event, Observer, RunInfo, SemiParts, EVENTS_SCHEMA};
 pub use objective::{frnet_loss, frnet_loss_pseudo, LossParts};
+pub use plans::{MixRecord, ScanFiles, ScanPlan, StepPlans};
 pub use presets::{preset_pipeline, PIPELINE_PRESETS};
 pub use supervised::{open_val, SupervisedStep, TrainError, Trainer};
 pub use train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};

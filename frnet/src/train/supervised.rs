@@ -9,6 +9,7 @@ use mixing::Pipeline;
 
 use super::data::{labeled_scans, train_pipeline, ScanSet};
 use super::events::RunInfo;
+use super::plans::{replay_pipeline, StepPlans};
 use super::train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};
 use super::{frnet_loss, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
 use crate::batch::Batch;
@@ -93,9 +94,15 @@ impl SupervisedStep {
 
     /// Loads and augments the scans of step `step`, on all cores, each with its own stream.
     pub fn batch_for_step(&self, step: u64) -> Result<Batch, TrainError> {
-        let scans = labeled_scans(&self.train, &self.pipeline, &self.lp, self.max_points, step)?;
-        Batch::new(&scans, &self.model_cfg, &self.device)
-            .map_err(|e| TrainError::Step { step, what: e.to_string() })
+        Ok(self.batch_and_plans(step)?.0)
+    }
+
+    /// [`Self::batch_for_step`] and the plans that replay its scans.
+    pub fn batch_and_plans(&self, step: u64) -> Result<(Batch, StepPlans), TrainError> {
+        let (scans, labeled) = labeled_scans(&self.train, &self.pipeline, &self.lp, self.max_points, step)?;
+        let batch = Batch::new(&scans, &self.model_cfg, &self.device)
+            .map_err(|e| TrainError::Step { step, what: e.to_string() })?;
+        Ok((batch, StepPlans { labeled, ..Default::default() }))
     }
 
     /// One optimiser step on `batch` at `lr`: the loss parts and the gradient norms.
@@ -126,7 +133,7 @@ impl TrainStep for SupervisedStep {
     }
 
     fn step(&mut self, step: u64, lr: f64) -> Result<StepStats, TrainError> {
-        let batch = self.batch_for_step(step)?;
+        let (batch, plans) = self.batch_and_plans(step)?;
         let (loss, done) = self.train_step(&batch, step, lr)?;
         Ok(StepStats {
             loss,
@@ -134,7 +141,12 @@ impl TrainStep for SupervisedStep {
             grad_norm: done.grad_norm,
             grad_norm_clipped: done.grad_norm_clipped,
             points: batch.num_points(),
+            plans: Some(plans),
         })
+    }
+
+    fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
+        vec![("labeled", replay_pipeline(&self.pipeline, self.max_points))]
     }
 
     fn eval_models(&self) -> Vec<(&'static str, &Frnet)> {

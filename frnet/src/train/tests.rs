@@ -304,10 +304,51 @@ fn mixing_partners_are_subsampled_like_the_primary_scan() {
     let aug = AugmentConfig { train: "authors-train".into(), range_interp: false, ..Default::default() };
     let pipeline = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap();
     let lp = LoopConfig { batch_size: 2, ..Default::default() };
+    // Each scan's logged record (through JSON, as events.jsonl holds it) replays it bit for bit
+    // through the run's `replay/labeled.toml` pipeline, from the files it names.
+    let replay = mixing::Pipeline::new(plans::replay_pipeline(&pipeline, Some(max))).unwrap();
+    let load = |f: &ScanFiles| {
+        let i = set.refs.iter().position(|r| r.points == f.points).unwrap();
+        assert_eq!(f.labels, set.refs[i].labels, "labeled scans name their label files");
+        set.load_scan(i).unwrap()
+    };
+    let mut mixed_in = 0;
     for step in 0..3 {
-        for scan in labeled_scans(&set, &pipeline, &lp, Some(max), step).unwrap() {
+        let (scans, records) = labeled_scans(&set, &pipeline, &lp, Some(max), step).unwrap();
+        assert_eq!(records.len(), scans.len());
+        for (scan, record) in scans.iter().zip(&records) {
             let made = scan.created_count();
             assert!(scan.len() - made <= 2 * max, "step {step}: {} points from sources of {max}", scan.len());
+            let logged: ScanPlan = serde_json::from_str(&serde_json::to_string(record).unwrap()).unwrap();
+            assert_eq!(&logged, record);
+            assert!(matches!(logged.plan.steps[0], mixing::StepPlan::Subsample(_)), "the budget comes first");
+            let others: Vec<Scan> = logged.others.iter().map(load).collect();
+            mixed_in += others.len();
+            assert_eq!(
+                &replay.apply(&logged.plan, &load(&logged.input), &others).unwrap(),
+                scan,
+                "step {step}"
+            );
         }
     }
+    assert!(mixed_in > 0, "FrustumMix and InstanceCopy drew partners");
+}
+
+/// `subsample` keeps what it kept before it became `mixing::Subsample` (the committed results
+/// depend on it): the draw written out here as it was.
+#[test]
+fn subsample_draws_the_points_it_always_drew() {
+    let scan = Scan::from_xyzi((0..5000).map(|i| [i as f32, 0.0, 0.0, 0.0]).collect());
+    for (max, seed, k) in [(100, 3, 0), (4999, 0x5eed, 17), (2500, u64::MAX, 1 << 40)] {
+        let mut rng = mixing::sample_rng(seed, k);
+        let mut keep = rand::seq::index::sample(&mut rng, scan.len(), max).into_vec();
+        keep.sort_unstable();
+        assert_eq!(
+            super::subsample(scan.clone(), Some(max), seed, k),
+            scan.select(&keep),
+            "{max} {seed} {k}"
+        );
+    }
+    assert_eq!(super::subsample(scan.clone(), Some(5000), 1, 1), scan);
+    assert_eq!(super::subsample(scan.clone(), None, 1, 1), scan);
 }

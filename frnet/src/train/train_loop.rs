@@ -10,6 +10,7 @@ use mixing::RangeInterp;
 use serde::Serialize;
 
 use super::events::{EvalScores, EventLog, RunInfo, SemiParts};
+use super::plans::{write_replay_pipelines, StepPlans};
 use super::{
     policy, test_interp_for, Event, LoopConfig, LossParts, Observer, ScanSet, TrainConfig, TrainError,
 };
@@ -37,6 +38,10 @@ pub trait TrainStep {
     fn continue_from(&mut self, dir: &Path) -> Result<(), TrainError> {
         self.restore(dir)
     }
+    /// The pipelines the steps' plans replay through, by role (`replay/<role>.toml`).
+    fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
+        Vec::new()
+    }
 }
 
 /// The numbers of one step.
@@ -48,6 +53,8 @@ pub struct StepStats {
     /// The norm after clipping (with `loop.grad_clip`).
     pub grad_norm_clipped: Option<f64>,
     pub points: usize,
+    /// What the step's scans were built from (a `plans` event).
+    pub plans: Option<StepPlans>,
 }
 
 /// What a finished run hands back: the last validation of every evaluated model.
@@ -227,6 +234,7 @@ impl TrainLoop {
         let out = self.output.clone();
         std::fs::create_dir_all(&out).map_err(|cause| TrainError::Io { path: out.clone(), cause })?;
         crate::data::io::atomic_write(&out.join("config.toml"), self.config_text.as_bytes())?;
+        write_replay_pipelines(&out, &steps.replay_pipelines())?;
         self.log = Some(EventLog::open(&out.join("events.jsonl"), self.keep_events)?);
         let ev = Event::Start {
             schema: super::events::EVENTS_SCHEMA,
@@ -272,6 +280,9 @@ impl TrainLoop {
         let step_s = t0.elapsed().as_secs_f64();
         self.step += 1;
         let (s, total) = (self.step, self.end);
+        if let Some(plans) = stats.plans {
+            self.emit(obs, Event::Plans { step: s, plans })?;
+        }
         if policy::logs(s, total, &self.cfg) {
             let ev = Event::Step {
                 step: s,

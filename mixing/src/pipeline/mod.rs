@@ -17,8 +17,8 @@
 //! grid = { height = 64, width = 512, fov_up_deg = 3.0, fov_down_deg = -25.0 }
 //! ```
 //!
-//! The ops are `flip`, `rotate`, `scale`, `translate`, `jitter`, `frustum_mix`, `laser_mix`,
-//! `polar_mix`, `instance_copy` and `range_interp`, their keys those of the config structs
+//! The ops are `flip`, `rotate`, `scale`, `translate`, `jitter`, `subsample`, `frustum_mix`,
+//! `laser_mix`, `polar_mix`, `instance_copy` and `range_interp`, their keys those of the config structs
 //! ([`Flip`], …). Keys left out take the operation's defaults; unknown keys and unknown ops
 //! are errors.
 //! [`Pipeline::new`] validates every step before anything runs, so a bad config fails at
@@ -33,7 +33,7 @@
 //! 2. a transform samples its plan on the current scan;
 //! 3. a mixer draws the other scan's index uniformly from `0..source.len()`, loads it from the
 //!    [`ScanSource`], runs it through the pipeline's global transforms (flip, rotate, scale,
-//!    translate, jitter) that come before the mixer — each with its own gate and fresh draws,
+//!    translate, jitter, subsample) that come before the mixer — each with its own gate and fresh draws,
 //!    as the authors pre-transform the other scan — then samples its plan on the pair.
 //!
 //! # Replay
@@ -89,6 +89,7 @@ use crate::op::{check_choices, check_probability, Mixer, Transform};
 use crate::polar_mix::PolarMix;
 use crate::range_interp::RangeInterp;
 use crate::scan::Scan;
+use crate::subsample::Subsample;
 
 /// A pipeline as configs store it: the steps, in the order they run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,6 +128,7 @@ pub enum Op {
     Scale(Scale),
     Translate(Translate),
     Jitter(Jitter),
+    Subsample(Subsample),
     FrustumMix(FrustumMix),
     LaserMix(LaserMix),
     PolarMix(PolarMix),
@@ -143,7 +145,19 @@ macro_rules! op_from {
         }
     )*};
 }
-op_from!(Flip, Rotate, Scale, Translate, Jitter, FrustumMix, LaserMix, PolarMix, InstanceCopy, RangeInterp);
+op_from!(
+    Flip,
+    Rotate,
+    Scale,
+    Translate,
+    Jitter,
+    Subsample,
+    FrustumMix,
+    LaserMix,
+    PolarMix,
+    InstanceCopy,
+    RangeInterp
+);
 
 impl Op {
     pub fn kind(&self) -> OpKind {
@@ -153,6 +167,7 @@ impl Op {
             Op::Scale(_) => OpKind::Scale,
             Op::Translate(_) => OpKind::Translate,
             Op::Jitter(_) => OpKind::Jitter,
+            Op::Subsample(_) => OpKind::Subsample,
             Op::FrustumMix(_) => OpKind::FrustumMix,
             Op::LaserMix(_) => OpKind::LaserMix,
             Op::PolarMix(_) => OpKind::PolarMix,
@@ -170,6 +185,7 @@ impl Op {
             Op::Scale(s) => s.validate(),
             Op::Translate(t) => t.validate(),
             Op::Jitter(j) => j.validate(),
+            Op::Subsample(s) => s.validate(),
             Op::FrustumMix(m) => {
                 m.grid.grid()?;
                 check_probability("frustum_mix.vertical_p", m.vertical_p)?;
@@ -211,6 +227,7 @@ pub enum OpKind {
     Scale,
     Translate,
     Jitter,
+    Subsample,
     FrustumMix,
     LaserMix,
     PolarMix,
@@ -219,12 +236,13 @@ pub enum OpKind {
 }
 
 impl OpKind {
-    pub const ALL: [OpKind; 10] = [
+    pub const ALL: [OpKind; 11] = [
         OpKind::Flip,
         OpKind::Rotate,
         OpKind::Scale,
         OpKind::Translate,
         OpKind::Jitter,
+        OpKind::Subsample,
         OpKind::FrustumMix,
         OpKind::LaserMix,
         OpKind::PolarMix,
@@ -239,6 +257,7 @@ impl OpKind {
             OpKind::Scale => "scale",
             OpKind::Translate => "translate",
             OpKind::Jitter => "jitter",
+            OpKind::Subsample => "subsample",
             OpKind::FrustumMix => "frustum_mix",
             OpKind::LaserMix => "laser_mix",
             OpKind::PolarMix => "polar_mix",
@@ -247,9 +266,18 @@ impl OpKind {
         }
     }
 
-    /// Whether a mixer's other scan goes through this step first (the authors' pre-transform).
+    /// Whether a mixer's other scan goes through this step first (the authors' pre-transform;
+    /// and a point budget, so that both scans of a mix have one density).
     pub fn is_global(self) -> bool {
-        matches!(self, OpKind::Flip | OpKind::Rotate | OpKind::Scale | OpKind::Translate | OpKind::Jitter)
+        matches!(
+            self,
+            OpKind::Flip
+                | OpKind::Rotate
+                | OpKind::Scale
+                | OpKind::Translate
+                | OpKind::Jitter
+                | OpKind::Subsample
+        )
     }
 
     /// Whether the step needs a second scan from the source.
@@ -407,6 +435,7 @@ impl Pipeline {
             Op::Scale(t) => transform(t, rng, scan, StepPlan::Scale),
             Op::Translate(t) => transform(t, rng, scan, StepPlan::Translate),
             Op::Jitter(t) => transform(t, rng, scan, StepPlan::Jitter),
+            Op::Subsample(t) => transform(t, rng, scan, StepPlan::Subsample),
             Op::RangeInterp(t) => transform(t, rng, scan, StepPlan::RangeInterp),
             Op::FrustumMix(m) => self.mix(i, m, rng, scan, source, StepPlan::FrustumMix),
             Op::LaserMix(m) => self.mix(i, m, rng, scan, source, StepPlan::LaserMix),

@@ -14,6 +14,7 @@ use crate::op::{Mixer, Transform};
 use crate::polar_mix::{PolarMix, PolarMixPlan};
 use crate::range_interp::RangeInterp;
 use crate::scan::Scan;
+use crate::subsample::{Subsample, SubsamplePlan};
 
 /// One entry per configured step, in order.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -31,6 +32,7 @@ pub enum StepPlan {
     Scale(ScalePlan),
     Translate(TranslatePlan),
     Jitter(JitterPlan),
+    Subsample(SubsamplePlan),
     FrustumMix(MixPlan<FrustumMixPlan>),
     LaserMix(MixPlan<LaserMixPlan>),
     PolarMix(MixPlan<PolarMixPlan>),
@@ -84,6 +86,7 @@ impl StepPlan {
             StepPlan::Scale(_) => OpKind::Scale,
             StepPlan::Translate(_) => OpKind::Translate,
             StepPlan::Jitter(_) => OpKind::Jitter,
+            StepPlan::Subsample(_) => OpKind::Subsample,
             StepPlan::FrustumMix(_) => OpKind::FrustumMix,
             StepPlan::LaserMix(_) => OpKind::LaserMix,
             StepPlan::PolarMix(_) => OpKind::PolarMix,
@@ -97,6 +100,17 @@ impl StepPlan {
         matches!(self, StepPlan::Skipped { .. })
     }
 
+    /// A mixer's source index and pre-transforms, to rewrite (a trainer's log names its files).
+    pub fn source_mut(&mut self) -> Option<(&mut usize, &mut Vec<StepPlan>)> {
+        match self {
+            StepPlan::FrustumMix(m) => Some((&mut m.index, &mut m.pre)),
+            StepPlan::LaserMix(m) => Some((&mut m.index, &mut m.pre)),
+            StepPlan::PolarMix(m) => Some((&mut m.index, &mut m.pre)),
+            StepPlan::InstanceCopy(m) => Some((&mut m.index, &mut m.pre)),
+            _ => None,
+        }
+    }
+
     /// Applies this step. Operations' `apply` read only the plan, so defaults do.
     fn apply<S: ScanSource + ?Sized>(&self, scan: &Scan, source: &S) -> Result<Scan> {
         match self {
@@ -105,6 +119,7 @@ impl StepPlan {
             StepPlan::Scale(p) => Scale::default().apply(p, scan),
             StepPlan::Translate(p) => Translate::default().apply(p, scan),
             StepPlan::Jitter(p) => Jitter::default().apply(p, scan),
+            StepPlan::Subsample(p) => Subsample::default().apply(p, scan),
             StepPlan::FrustumMix(m) => m.apply(&FrustumMix::default(), scan, source),
             StepPlan::LaserMix(m) => m.apply(&LaserMix::default(), scan, source),
             StepPlan::PolarMix(m) => m.apply(&PolarMix::default(), scan, source),
@@ -129,7 +144,7 @@ impl<P> MixPlan<P> {
                     key: "pre",
                     value: step.kind().name().into(),
                     reason:
-                        "a mixer pre-transforms its scan with flip, rotate, scale, translate, jitter only",
+                        "a mixer pre-transforms its scan with flip, rotate, scale, translate, jitter, subsample only",
                 });
             }
             if !step.is_skipped() {

@@ -20,6 +20,9 @@ mod tests;
 #[cfg(test)]
 mod protocol_tests;
 
+#[cfg(test)]
+mod plans_tests;
+
 use std::path::Path;
 
 use candle_core::Device;
@@ -177,6 +180,13 @@ impl TrainStep for MeanTeacherStep {
         checkpoint::load_weights_from(dir, STUDENT_FILE, &self.student_vars)?;
         checkpoint::load_optimizer(dir, &mut self.optimizer)?;
         Ok(())
+    }
+
+    fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
+        vec![
+            ("labeled", frnet::train::plans::replay_pipeline(&self.pipeline, self.max_points)),
+            ("unlabeled", frnet::train::plans::replay_pipeline(&self.view, self.max_points)),
+        ]
     }
 
     /// The burn-in's student and optimiser continue; the teacher starts as a full copy of it.

@@ -81,7 +81,7 @@ fn a_burn_in_longer_than_the_run_is_refused() {
 }
 
 /// The mean-teacher step of `cfg`, with the unlabeled scans' label files dropped when `blind`.
-fn step_of(cfg: &SemiRunConfig, blind: bool) -> MeanTeacherStep {
+pub(super) fn step_of(cfg: &SemiRunConfig, blind: bool) -> MeanTeacherStep {
     let semi = cfg.semi.clone().unwrap();
     let data = cfg.dataset.data_config().unwrap();
     let train = ScanSet::open(&data, frnet::data::Split::Train).unwrap();

@@ -5,8 +5,8 @@ use candle_core::{Tensor, D};
 use frnet::batch::Batch;
 use frnet::model::Frnet;
 use frnet::train::{
-    frnet_loss, frnet_loss_pseudo, labeled_scans, optimise, sample_index, subsample, SemiParts, StepStats,
-    TrainError,
+    frnet_loss, frnet_loss_pseudo, labeled_scans, optimise, plans, sample_index, subsample, MixRecord,
+    ScanPlan, SemiParts, StepPlans, StepStats, TrainError,
 };
 use mixing::Scan;
 use rayon::prelude::*;
@@ -32,6 +32,14 @@ fn mean_confidence(probs: &[f32], classes: usize, ignore: usize) -> f64 {
     rows.map(|r| best(r) as f64).sum::<f64>() / n
 }
 
+/// A step's unlabeled scans, their ground truth (diagnostics only) and the records that replay
+/// them (points only: the view runs on scans without labels).
+pub(super) struct Unlabeled {
+    pub scans: Vec<Scan>,
+    pub truth: Option<Vec<u32>>,
+    pub plans: Vec<ScanPlan>,
+}
+
 fn fail(step: u64) -> impl Fn(candle_core::Error) -> TrainError {
     move |e| TrainError::Step { step, what: e.to_string() }
 }
@@ -47,6 +55,12 @@ impl MeanTeacherStep {
     /// per point in batch order (ignore for points the view created). The ground truth is held
     /// apart from the scans: it only feeds [`PseudoStats`], never a loss.
     pub fn unlabeled_batch(&self, step: u64) -> Result<(Vec<Scan>, Option<Vec<u32>>), TrainError> {
+        let built = self.unlabeled_built(step)?;
+        Ok((built.scans, built.truth))
+    }
+
+    /// [`Self::unlabeled_batch`] and the records that replay its scans.
+    pub(super) fn unlabeled_built(&self, step: u64) -> Result<Unlabeled, TrainError> {
         let n = (self.lp.batch_size * self.semi.unlabeled_ratio) as u64;
         let seed = self.lp.seed;
         let ignore = self.model_cfg.ignore_index;
@@ -61,17 +75,24 @@ impl MeanTeacherStep {
                     subsample(self.unlabeled.load_scan(i)?, self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
                 let mut scan = Scan { instance: None, ..scan };
                 let truth = scan.semantic.take();
-                let out = self.view.run_sample(seed ^ UNLABELED_VIEW, k, &scan, &none);
-                let out = out.map_err(|e| err(format!("unlabeled view: {e}")))?.1;
+                let (plan, out) = self
+                    .view
+                    .run_sample(seed ^ UNLABELED_VIEW, k, &scan, &none)
+                    .map_err(|e| err(format!("unlabeled view: {e}")))?;
                 let truth = truth.map(|t| {
                     (0..out.len()).map(|p| if out.is_created(p) { ignore } else { t[p] }).collect::<Vec<_>>()
                 });
-                Ok((out, truth))
+                let own = plans::budget(self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
+                let files = plans::files(&self.unlabeled.refs, i, false);
+                let record = plans::scan_plan("unlabeled", files, own, plan, &[], |_| None);
+                Ok((out, truth, record))
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
-        let truth_known = out.iter().all(|(_, t)| t.is_some());
-        let truth = truth_known.then(|| out.iter().flat_map(|(_, t)| t.iter().flatten().copied()).collect());
-        Ok((out.into_iter().map(|(s, _)| s).collect(), truth))
+        let truth_known = out.iter().all(|(_, t, _)| t.is_some());
+        let truth =
+            truth_known.then(|| out.iter().flat_map(|(_, t, _)| t.iter().flatten().copied()).collect());
+        let (scans, plans) = out.into_iter().map(|(s, _, r)| (s, r)).unzip();
+        Ok(Unlabeled { scans, truth, plans })
     }
 
     fn batch(&self, scans: &[Scan], step: u64) -> Result<Batch, TrainError> {
@@ -85,8 +106,13 @@ impl MeanTeacherStep {
     }
 
     /// The mixed scans of `step`: pair i is labeled i mod B with pseudo-labeled i, two mixes
-    /// per pair from one plan, each pair on its own stream.
-    fn mixed_scans(&self, step: u64, lab: &[Scan], unl: &[Scan]) -> Result<Vec<Scan>, TrainError> {
+    /// per pair from one plan, each pair on its own stream; with each pair's record.
+    pub(super) fn mixed_scans(
+        &self,
+        step: u64,
+        lab: &[Scan],
+        unl: &[Scan],
+    ) -> Result<(Vec<Scan>, Vec<MixRecord>), TrainError> {
         let (b, n) = (lab.len(), unl.len() as u64);
         let seed = self.lp.seed ^ MIX;
         let pairs = (0..unl.len())
@@ -95,11 +121,14 @@ impl MeanTeacherStep {
                 let mut rng = mixing::sample_rng(seed, step * n + i as u64);
                 let pair = mix_pair(self.semi.mixer, &self.mixers, &mut rng, &lab[i % b], &unl[i]);
                 let pair = pair.map_err(|what| TrainError::Step { step, what })?;
-                let (m1, m2) = pair.ok_or_else(|| TrainError::Step { step, what: "no mixer".into() })?;
-                Ok([m1, m2])
+                let pair = pair.ok_or_else(|| TrainError::Step { step, what: "no mixer".into() })?;
+                let op = self.semi.mixer.name().to_string();
+                let record = pair.plan.map(|plan| MixRecord { op, labeled: i % b, unlabeled: i, plan });
+                Ok(([pair.first, pair.second], record))
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
-        Ok(pairs.into_iter().flatten().collect())
+        let (scans, records): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
+        Ok((scans.into_iter().flatten().collect(), records.into_iter().flatten().collect()))
     }
 
     /// One optimiser step at learning rate `lr`, then the EMA update of the teacher.
@@ -108,8 +137,10 @@ impl MeanTeacherStep {
         let semi = self.semi.clone();
         let ignore = self.model_cfg.ignore_index;
         let sched = semi.scheduled(step.saturating_sub(self.start));
-        let lab_scans = labeled_scans(&self.labeled, &self.pipeline, &self.lp, self.max_points, step)?;
-        let (mut unl_scans, truth) = self.unlabeled_batch(step)?;
+        let (lab_scans, labeled) =
+            labeled_scans(&self.labeled, &self.pipeline, &self.lp, self.max_points, step)?;
+        let Unlabeled { scans: mut unl_scans, truth, plans: unlabeled } = self.unlabeled_built(step)?;
+        let mut plans = StepPlans { labeled, unlabeled, mixed: Vec::new() };
         let lab = self.batch(&lab_scans, step)?;
         let unl = self.batch(&unl_scans, step)?;
 
@@ -135,7 +166,9 @@ impl MeanTeacherStep {
 
         // The mixed batch, on the student.
         if semi.mix_weight > 0.0 {
-            let mix_batch = self.batch(&self.mixed_scans(step, &lab_scans, &unl_scans)?, step)?;
+            let (mixed, records) = self.mixed_scans(step, &lab_scans, &unl_scans)?;
+            plans.mixed = records;
+            let mix_batch = self.batch(&mixed, step)?;
             let out = self.student.forward_t(&mix_batch, true).map_err(&fail)?;
             // Rejected pseudo-labels are unknown here, not the ignore class (semi/README.md).
             let (mix, parts) = frnet_loss_pseudo(&out, &mix_batch, &self.loss, ignore).map_err(&fail)?;
@@ -184,6 +217,7 @@ impl MeanTeacherStep {
             grad_norm: done.grad_norm,
             grad_norm_clipped: done.grad_norm_clipped,
             points,
+            plans: Some(plans),
         })
     }
 }
