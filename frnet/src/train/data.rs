@@ -154,8 +154,14 @@ pub fn labeled_scans(
             let own = plans::budget(max_points, seed ^ LABELED_SUBSAMPLE, k);
             let partner =
                 |index: usize| plans::budget(max_points, seed ^ SOURCE_SUBSAMPLE, (k << 32) ^ index as u64);
-            let record =
-                plans::scan_plan("labeled", plans::files(&set.refs, i, true), own, plan, &set.refs, partner);
+            let record = plans::scan_plan(
+                "labeled",
+                plans::ScanFiles::of(&set.refs[i], true),
+                own,
+                plan,
+                &set.refs,
+                partner,
+            );
             Ok((out, record))
         })
         .collect::<Result<Vec<_>, TrainError>>()?;

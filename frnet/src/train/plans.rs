@@ -26,7 +26,8 @@ pub struct ScanFiles {
 }
 
 impl ScanFiles {
-    fn of(r: &ScanRef, labels: bool) -> Self {
+    /// `r`'s files, with its labels when `labels`.
+    pub fn of(r: &ScanRef, labels: bool) -> Self {
         Self { points: r.points.clone(), labels: r.labels.clone().filter(|_| labels) }
     }
 }
@@ -131,9 +132,4 @@ pub fn scan_plan(
     }
     let others = others.into_iter().map(|(_, f)| f).collect();
     ScanPlan { op: "pipeline".into(), pipeline: role.into(), input, others, plan }
-}
-
-/// [`ScanFiles`] of scan `i` of `set`, with its labels when `labels`.
-pub fn files(set: &[ScanRef], i: usize, labels: bool) -> ScanFiles {
-    ScanFiles::of(&set[i], labels)
 }

@@ -83,7 +83,7 @@ impl MeanTeacherStep {
                     (0..out.len()).map(|p| if out.is_created(p) { ignore } else { t[p] }).collect::<Vec<_>>()
                 });
                 let own = plans::budget(self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
-                let files = plans::files(&self.unlabeled.refs, i, false);
+                let files = plans::ScanFiles::of(&self.unlabeled.refs[i], false);
                 let record = plans::scan_plan("unlabeled", files, own, plan, &[], |_| None);
                 Ok((out, truth, record))
             })
