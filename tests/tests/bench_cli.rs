@@ -69,6 +69,25 @@ fn real_scan_without_training_and_gemm() {
     assert!(v["train_step_ms"].is_null() && v["gemm_gflops"].is_null(), "{v}");
 }
 
+/// `--grid H W` times the preset on another frustum grid (Tab. 5): the report names it, and a
+/// quarter of the cells costs less of the 2D backbone's compute.
+#[test]
+fn grid_override_sets_the_frustum_grid() {
+    let bench = |grid: &[&str]| {
+        let mut args = vec!["bench", "--model", "frnet-tiny", "--iters", "1", "--warmup", "0"];
+        args.extend(["--max-points", "4000", "--gemm-runs", "0", "--no-train", "--quiet"]);
+        args.extend(grid);
+        run_json(&args)
+    };
+    let preset = bench(&[]);
+    let small = bench(&["--grid", "8", "128"]);
+    assert_eq!(small["grid"], serde_json::json!([8, 128]), "{small}");
+    assert_ne!(preset["grid"], small["grid"]);
+    assert!(positive(&small, "forward_gflop") < positive(&preset, "forward_gflop"));
+    let line = run_fails(&["bench", "--model", "frnet-tiny", "--grid", "0", "128"]);
+    assert!(line.contains("--grid 0 128"), "{line}");
+}
+
 #[test]
 fn bad_arguments_are_one_error_line() {
     assert!(run_fails(&["bench", "--model", "nope"]).contains("nope"));

@@ -30,7 +30,7 @@ pub struct Args {
     model: Option<String>,
     /// Time the design doc's conv stack instead of a model (stem conv3x3 64->128 + 4 BasicBlocks
     /// at 64x512, the workload PyTorch's train step measured 1.3-1.5 s on here).
-    #[arg(long, conflicts_with_all = ["model", "input", "batch", "max_points"])]
+    #[arg(long, conflicts_with_all = ["model", "input", "batch", "max_points", "grid"])]
     stack: bool,
     /// With --stack: also time the stack on candle's stock conv2d and BatchNorm.
     #[arg(long, requires = "stack")]
@@ -38,6 +38,10 @@ pub struct Args {
     /// With --stack: image height and width (default the design doc's 64x512).
     #[arg(long, requires = "stack", num_args = 2, value_names = ["H", "W"])]
     stack_size: Option<Vec<usize>>,
+    /// Frustum grid height and width instead of the preset's (Tab. 5's resolutions), as a grid
+    /// file's `model.overrides.grid.{height,width}` sets them.
+    #[arg(long, num_args = 2, value_names = ["H", "W"])]
+    grid: Option<Vec<usize>>,
     /// Benchmark the preset is configured for, and the format of `--input`.
     #[arg(long, value_enum, default_value = "semantickitti")]
     dataset: Dataset,
@@ -107,7 +111,11 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     }
     let model = args.model.clone().context("--model is required")?;
     let kind = args.dataset.kind();
-    let cfg = preset(&model, kind)?;
+    let mut cfg = preset(&model, kind)?;
+    if let Some(hw) = &args.grid {
+        (cfg.grid.height, cfg.grid.width) = (hw[0], hw[1]);
+        cfg.validate().with_context(|| format!("--grid {} {}", hw[0], hw[1]))?;
+    }
     let (scan, source) = match &args.input {
         Some(path) => {
             let labels = args.labels.clone().or_else(|| sibling_labels(kind, path));
