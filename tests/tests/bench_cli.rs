@@ -69,8 +69,8 @@ fn real_scan_without_training_and_gemm() {
     assert!(v["train_step_ms"].is_null() && v["gemm_gflops"].is_null(), "{v}");
 }
 
-/// `--grid H W` times the preset on another frustum grid (Tab. 5): the report names it, and a
-/// quarter of the cells costs less of the 2D backbone's compute.
+/// `--grid H W` times the preset on another frustum grid (Tab. 5): the report names it, and half
+/// the preset's cells (8 × 128 against 16 × 128) cost less 2D-backbone compute.
 #[test]
 fn grid_override_sets_the_frustum_grid() {
     let bench = |grid: &[&str]| {
