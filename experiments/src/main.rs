@@ -35,6 +35,8 @@ enum Command {
     Synth(cmd::synth::Args),
     /// Print point count, bounds, class histogram and frustum statistics of one scan.
     Inspect(cmd::inspect::Args),
+    /// Score each RangeInterpolation window on pixels hidden from labelled scans (label kept, range error).
+    InterpHoldout(cmd::interp_holdout::Args),
     /// Apply one augmentation (flip ... range_interp) or a whole pipeline to a scan; optionally draw it.
     Augment(Box<cmd::augment::Args>),
     /// Train FRNet from a TOML run file (progress, validation, best/last checkpoints, resume).
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Synth(args) => cmd::synth::run(args, cli.quiet),
         Command::Inspect(args) => cmd::inspect::run(args),
+        Command::InterpHoldout(args) => cmd::interp_holdout::run(args),
         Command::Augment(args) => cmd::augment::run(*args),
         Command::Train(args) => cmd::train::run(args, cli.quiet),
         Command::Eval(args) => cmd::eval::run(*args, cli.quiet),

@@ -58,7 +58,7 @@ pub use pipeline::{
 pub use polar_mix::{Paste, PolarMix, PolarMixPlan, Sector};
 pub use projection::{Cell, FrustumGrid, FrustumStats};
 pub use range_image::RangeImage;
-pub use range_interp::{RangeInterp, Window};
+pub use range_interp::{holdout, score_hidden, HoldoutScore, RangeInterp, Window, OFF_SURFACE_M};
 pub use scan::Scan;
 pub use sensor::SensorProfile;
 pub use subsample::{Subsample, SubsamplePlan};

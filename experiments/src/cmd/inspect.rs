@@ -22,7 +22,7 @@ pub enum Format {
 }
 
 impl Format {
-    fn kind(self) -> DatasetKind {
+    pub(crate) fn kind(self) -> DatasetKind {
         match self {
             Format::Kitti => DatasetKind::SemanticKitti,
             Format::Nuscenes => DatasetKind::NuScenes,

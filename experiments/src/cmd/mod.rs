@@ -6,6 +6,7 @@ pub mod eval;
 pub mod eval_labels;
 pub mod infer;
 pub mod inspect;
+pub mod interp_holdout;
 pub mod params;
 pub mod report;
 pub mod run;
@@ -52,6 +53,8 @@ pub fn sibling_labels(kind: DatasetKind, scan: &Path) -> Option<PathBuf> {
     if matches!(kind, DatasetKind::NuScenes) {
         return None;
     }
+    // Absolute, so a bare `000000.bin` run inside `velodyne/` finds its labels too.
+    let scan = std::path::absolute(scan).ok()?;
     let dir = scan.parent()?;
     if dir.file_name()? != "velodyne" {
         return None;

@@ -44,6 +44,9 @@ use crate::op::{check_probability, GridSpec, Transform};
 use crate::projection::FrustumGrid;
 use crate::scan::Scan;
 
+mod holdout;
+pub use holdout::{holdout, score_hidden, HoldoutScore, OFF_SURFACE_M};
+
 /// The nine windows of the paper's Tab. 7: m rows × n columns around an empty pixel, centre
 /// excluded; `cross` windows use only the centre row and column.
 ///

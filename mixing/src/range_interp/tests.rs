@@ -562,3 +562,76 @@ fn point_order_does_not_matter() {
         }
     }
 }
+
+/// Three points on row 0 in columns 2, 3, 4 of [`small`], at ranges 10, 12, 14.
+fn row_of_three(labels: [u32; 3]) -> Scan {
+    let spec = small();
+    let xyz: Vec<[f32; 4]> = [(2, 10.0), (3, 12.0), (4, 14.0)]
+        .iter()
+        .map(|&(c, d)| {
+            let p = at(&spec, 0, c, d);
+            [p[0], p[1], p[2], 0.5]
+        })
+        .collect();
+    Scan::from_xyzi(xyz).with_labels(labels.to_vec(), None).unwrap()
+}
+
+#[test]
+fn holdout_scores_a_refilled_pixel_by_hand() {
+    let spec = small();
+    let mut hidden = vec![false; 8 * 16];
+    hidden[3] = true; // row 0, column 3: the middle point
+    let p = plan(Window::W1x3, 2, 0.6, false);
+    let s = row_of_three([1, 1, 1]);
+    let got = score_hidden(&p, &s, &hidden).unwrap();
+    // Independently: the new point is the mean of the outer two; its range is that vector's norm.
+    let (a, b) = (at(&spec, 0, 2, 10.0), at(&spec, 0, 4, 14.0));
+    let m: Vec<f64> = (0..3).map(|c| (a[c] as f64 + b[c] as f64) / 2.0).collect();
+    let err = ((m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt() - s.range(1) as f64).abs();
+    assert_eq!((got.hidden, got.refilled, got.scored, got.label_kept, got.label_ignored), (1, 1, 1, 1, 0));
+    assert!((got.range_error_sum - err).abs() < 1e-4, "{} vs {err}", got.range_error_sum);
+    // The chord of two rays 45° apart at 10 and 14 m passes well inside 12 m: off the surface.
+    assert!(err > OFF_SURFACE_M as f64 && got.off_surface == 1);
+    assert_eq!(got.label_wrong(), 0);
+
+    // The outer two disagree: ignore (1 of 2 votes < 0.6). They agree on a wrong class: wrong.
+    let got = score_hidden(&p, &row_of_three([1, 1, 2]), &hidden).unwrap();
+    assert_eq!((got.scored, got.label_kept, got.label_ignored, got.label_wrong()), (1, 0, 1, 0));
+    let got = score_hidden(&p, &row_of_three([2, 1, 2]), &hidden).unwrap();
+    assert_eq!((got.scored, got.label_kept, got.label_ignored, got.label_wrong()), (1, 0, 0, 1));
+    // An ignore-labelled owner is refilled but not scored.
+    let got = score_hidden(&p, &row_of_three([1, IGNORE, 1]), &hidden).unwrap();
+    assert_eq!((got.refilled, got.scored), (1, 0));
+    // A vertical window on row 0 has one neighbour row, all empty: nothing is refilled.
+    let got = score_hidden(&plan(Window::W3x1, 1, 0.6, false), &s, &hidden).unwrap();
+    assert_eq!((got.hidden, got.refilled), (1, 0));
+    // Hiding an outer point leaves its pixel with one neighbour: 1x3 needs two.
+    hidden[3] = false;
+    hidden[2] = true;
+    assert_eq!(score_hidden(&p, &s, &hidden).unwrap().refilled, 0);
+}
+
+#[test]
+fn holdout_counts_add_up_on_a_real_scan() {
+    let Some(s) = real() else { return };
+    let s = Scan::from_xyzi(s.xyzi).with_labels(s.semantic.unwrap(), None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for window in Window::ALL {
+        let p = RangeInterp { window, ignore_label: 0, ..Default::default() }; // raw 0: unlabeled
+        let got = holdout(&p, &s, 0.05, &mut rng).unwrap();
+        let occupied = owner_image(&p.grid.grid().unwrap(), &s).iter().filter(|&&o| o != EMPTY).count();
+        // About 5 % of the occupied pixels (binomial, ±5 standard deviations).
+        let sd = (occupied as f64 * 0.05 * 0.95).sqrt();
+        assert!((got.hidden as f64 - occupied as f64 * 0.05).abs() < 5.0 * sd, "{window}: {got:?}");
+        assert!(got.refilled <= got.hidden && got.scored <= got.refilled, "{window}: {got:?}");
+        assert!(got.label_kept + got.label_ignored <= got.scored && got.off_surface <= got.refilled);
+        // Isolated hidden pixels in a dense scan: most come back, most keep their label.
+        assert!(got.refilled * 2 > got.hidden && got.label_kept * 2 > got.scored, "{window}: {got:?}");
+    }
+    // Nothing hidden, nothing scored; a scan without labels is an error naming the scan.
+    let p = RangeInterp::default();
+    assert_eq!(holdout(&p, &s, 0.0, &mut rng).unwrap(), HoldoutScore::default());
+    let e = holdout(&p, &Scan::from_xyzi(s.xyzi.clone()), 0.1, &mut rng).unwrap_err().to_string();
+    assert!(e.contains("scan") && e.contains("needs semantic labels"), "{e}");
+    assert!(holdout(&p, &s, 1.5, &mut rng).unwrap_err().to_string().contains("holdout.share"));
+}
