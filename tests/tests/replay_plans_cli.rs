@@ -87,7 +87,7 @@ fn logged_plans_replay_through_augment_to_the_scans_the_step_trained_on() {
     let model = cfg.model.build(kind).unwrap();
     let (lab_set, unl_set) = (split.labeled_set(&train), split.unlabeled_set(&train));
     let pipeline = train_pipeline(&cfg.augment, kind, &model).unwrap();
-    let lab = labeled_scans(&lab_set, &pipeline, &cfg.train, cfg.dataset.max_points, 1).unwrap().0;
+    let lab = labeled_scans(&lab_set, &pipeline, &cfg.train, cfg.dataset.budget(), 1).unwrap().0;
     let mt = MeanTeacherStep::new(&cfg, &model, lab_set, unl_set).unwrap();
     let unl = mt.unlabeled_scans(1).unwrap();
 

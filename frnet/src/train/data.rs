@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use super::plans::{self, ScanPlan};
 use super::presets::{self, preset_pipeline};
-use super::{AugmentConfig, DataConfig, LoopConfig, TrainError};
+use super::{AugmentConfig, Budget, DataConfig, LoopConfig, TrainError};
 use crate::config_error::ConfigError;
 use crate::data::{DataError, DatasetKind, DatasetProfile, ScanRef, Split};
 use crate::model::ModelConfig;
@@ -130,31 +130,34 @@ impl<S: ScanSource + ?Sized> ScanSource for Subsampled<'_, S> {
 }
 
 /// The `loop.batch_size` labeled scans of `step` from `set` (also the mixers' source), each
-/// subsampled to `max_points` and run through `pipeline` with its own stream, on all cores. The
-/// pipeline's source scans are subsampled to `max_points` too ([`Subsampled`]). With each scan,
-/// the record that replays it through the `labeled` replay pipeline.
+/// run through `pipeline` with its own stream, on all cores, under `budget`: each scan and its
+/// pipeline's source scans ([`Subsampled`]) subsampled to `max_points` first, or the output
+/// subsampled after ([`super::BudgetAt`]). With each scan, the record that replays it through
+/// the `labeled` replay pipeline.
 pub fn labeled_scans(
     set: &ScanSet,
     pipeline: &Pipeline,
     lp: &LoopConfig,
-    max_points: Option<usize>,
+    budget: Budget,
     step: u64,
 ) -> Result<(Vec<Scan>, Vec<ScanPlan>), TrainError> {
     let (b, seed) = (lp.batch_size as u64, lp.seed);
+    let (first, last) = (budget.input(), budget.output());
     let out = (0..b)
         .into_par_iter()
         .map(|j| {
             let k = step * b + j;
             let i = sample_index(seed, k, set.len());
-            let scan = subsample(set.load_scan(i)?, max_points, seed ^ LABELED_SUBSAMPLE, k);
-            let sources = Subsampled { set, max: max_points, seed: seed ^ SOURCE_SUBSAMPLE, k };
+            let scan = subsample(set.load_scan(i)?, first, seed ^ LABELED_SUBSAMPLE, k);
+            let sources = Subsampled { set, max: first, seed: seed ^ SOURCE_SUBSAMPLE, k };
             let (plan, out) = pipeline
                 .run_sample(seed, k, &scan, &sources)
                 .map_err(|e| TrainError::Step { step, what: format!("augmentation: {e}") })?;
-            let own = plans::budget(max_points, seed ^ LABELED_SUBSAMPLE, k);
+            let out = subsample(out, last, seed ^ LABELED_SUBSAMPLE, k);
+            let own = plans::budget(first, seed ^ LABELED_SUBSAMPLE, k);
             let partner =
-                |index: usize| plans::budget(max_points, seed ^ SOURCE_SUBSAMPLE, (k << 32) ^ index as u64);
-            let record = plans::scan_plan(
+                |index: usize| plans::budget(first, seed ^ SOURCE_SUBSAMPLE, (k << 32) ^ index as u64);
+            let mut record = plans::scan_plan(
                 "labeled",
                 plans::ScanFiles::of(&set.refs[i], true),
                 own,
@@ -162,6 +165,7 @@ pub fn labeled_scans(
                 &set.refs,
                 partner,
             );
+            record.push_budget(plans::budget(last, seed ^ LABELED_SUBSAMPLE, k));
             Ok((out, record))
         })
         .collect::<Result<Vec<_>, TrainError>>()?;

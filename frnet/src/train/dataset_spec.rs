@@ -48,6 +48,48 @@ pub struct DatasetSpec {
     /// always sees every point.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_points: Option<usize>,
+    /// Where `max_points` cuts a training scan: `input` (default) or `output` of the pipeline.
+    #[serde(default, skip_serializing_if = "BudgetAt::is_input")]
+    pub max_points_at: BudgetAt,
+}
+
+/// Where the point budget cuts a training scan. `input` (the default, and the protocol of every
+/// result committed before it existed): each scan and mixing partner is subsampled first, so
+/// every augmentation sees a scan at a fraction of the sensor's density, and RangeInterpolation
+/// fills the holes the subsampling made (Tab. 7 in the README measures how that changes it).
+/// `output`: the pipeline runs on full scans, as the authors train, and the budget then keeps
+/// a uniform share of its output, original and created points alike.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BudgetAt {
+    #[default]
+    Input,
+    Output,
+}
+
+impl BudgetAt {
+    pub fn is_input(&self) -> bool {
+        *self == BudgetAt::Input
+    }
+}
+
+/// A training scan's point budget and where it applies.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Budget {
+    pub max_points: Option<usize>,
+    pub at: BudgetAt,
+}
+
+impl Budget {
+    /// The budget applied before the pipeline (to the scan and its mixing partners).
+    pub fn input(&self) -> Option<usize> {
+        self.max_points.filter(|_| self.at == BudgetAt::Input)
+    }
+
+    /// The budget applied to the pipeline's output.
+    pub fn output(&self) -> Option<usize> {
+        self.max_points.filter(|_| self.at == BudgetAt::Output)
+    }
 }
 
 /// A synthetic dataset and the cache folder it lives in.
@@ -58,6 +100,11 @@ pub struct SynthSource {
 }
 
 impl DatasetSpec {
+    /// `max_points` and `max_points_at`.
+    pub fn budget(&self) -> Budget {
+        Budget { max_points: self.max_points, at: self.max_points_at }
+    }
+
     /// The synthetic dataset, `None` for real data; errors name the key.
     pub fn synth(&self) -> Result<Option<SynthSource>, ConfigError> {
         let Some(profile) = self.synthetic else { return Ok(None) };

@@ -23,7 +23,7 @@ pub use data::{
     labeled_scans, sample_index, subsample, test_interp, test_interp_for, train_pipeline, ScanSet,
     Subsampled, LABELED_SUBSAMPLE, SOURCE_SUBSAMPLE,
 };
-pub use dataset_spec::{DatasetSpec, SynthSource};
+pub use dataset_spec::{Budget, BudgetAt, DatasetSpec, SynthSource};
 pub use events::{EvalScores, Event, Observer, RunInfo, SemiParts, EVENTS_SCHEMA};
 pub use objective::{frnet_loss, frnet_loss_pseudo, LossParts};
 pub use plans::{MixRecord, ScanFiles, ScanPlan, StepPlans};

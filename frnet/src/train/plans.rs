@@ -3,7 +3,8 @@
 //! those plans line up with (`replay/<role>.toml`).
 //!
 //! A scan's plan is its point budget (a [`mixing::Subsample`] step, when `data.max_points`
-//! is set) followed by the pipeline's own plan; a mixer's partner carries its own budget as
+//! is set) followed by the pipeline's own plan, or that plan followed by the budget
+//! (`max_points_at = "output"`); a mixer's partner carries its own budget as
 //! the first of its pre-transforms. The plan's source indices are rewritten to positions in
 //! the record's `others` list, so the record names exactly the files a replay needs. Each
 //! record has `op = "pipeline"` and a `plan`: the record itself is a `--plan` file.
@@ -13,6 +14,7 @@ use std::path::{Path, PathBuf};
 use mixing::{Pipeline, PipelineConfig, PipelinePlan, Step, StepPlan, Subsample, SubsamplePlan};
 use serde::{Deserialize, Serialize};
 
+use super::Budget;
 use crate::data::ScanRef;
 
 /// A scan's files, as `experiments augment --input/--labels` (or `--other/--other-labels`) take
@@ -47,6 +49,15 @@ pub struct ScanPlan {
     pub plan: PipelinePlan,
 }
 
+impl ScanPlan {
+    /// Appends the output budget's plan (`dataset.max_points_at = "output"`), if any.
+    pub fn push_budget(&mut self, last: Option<SubsamplePlan>) {
+        if let Some(b) = last {
+            self.plan.steps.push(StepPlan::Subsample(b));
+        }
+    }
+}
+
 /// A mean-teacher mix: labeled scan `labeled` and pseudo-labeled scan `unlabeled` of the step
 /// (as built by their [`ScanPlan`]s), mixed by `op` with `plan` both ways.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -71,13 +82,16 @@ pub struct StepPlans {
 }
 
 /// The pipeline a role's plans replay through: `pipeline` behind a [`Subsample`] step when a
-/// point budget is set.
-pub fn replay_pipeline(pipeline: &Pipeline, max_points: Option<usize>) -> PipelineConfig {
+/// point budget applies to its input, in front of one when it applies to its output.
+pub fn replay_pipeline(pipeline: &Pipeline, budget: Budget) -> PipelineConfig {
     let mut steps = Vec::with_capacity(pipeline.config().steps.len() + 1);
-    if let Some(max_points) = max_points {
+    if let Some(max_points) = budget.input() {
         steps.push(Step::new(Subsample { max_points }));
     }
     steps.extend(pipeline.config().steps.iter().cloned());
+    if let Some(max_points) = budget.output() {
+        steps.push(Step::new(Subsample { max_points }));
+    }
     PipelineConfig { steps }
 }
 

@@ -11,7 +11,7 @@ use super::data::{labeled_scans, train_pipeline, ScanSet};
 use super::events::RunInfo;
 use super::plans::{replay_pipeline, StepPlans};
 use super::train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};
-use super::{frnet_loss, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
+use super::{frnet_loss, Budget, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
 use crate::batch::Batch;
 use crate::checkpoint::{self, CheckpointMeta};
 use crate::config_error::ConfigError;
@@ -57,7 +57,7 @@ pub struct SupervisedStep {
     pipeline: Pipeline,
     loss: LossConfig,
     lp: LoopConfig,
-    max_points: Option<usize>,
+    budget: Budget,
     device: Device,
 }
 
@@ -76,7 +76,7 @@ impl SupervisedStep {
         let optimizer = AdamW::new(&varmap, cfg.optimizer).map_err(model_err("optimizer"))?;
         let kind = cfg.kind().map_err(TrainError::Config)?;
         let pipeline = train_pipeline(&cfg.augment, kind, model_cfg).map_err(TrainError::Config)?;
-        let max_points = cfg.dataset.max_points;
+        let budget = cfg.dataset.budget();
         Ok(Self {
             model_cfg: model_cfg.clone(),
             varmap,
@@ -87,7 +87,7 @@ impl SupervisedStep {
             pipeline,
             loss: cfg.loss,
             lp: cfg.train,
-            max_points,
+            budget,
             device,
         })
     }
@@ -99,7 +99,7 @@ impl SupervisedStep {
 
     /// [`Self::batch_for_step`] and the plans that replay its scans.
     pub fn batch_and_plans(&self, step: u64) -> Result<(Batch, StepPlans), TrainError> {
-        let (scans, labeled) = labeled_scans(&self.train, &self.pipeline, &self.lp, self.max_points, step)?;
+        let (scans, labeled) = labeled_scans(&self.train, &self.pipeline, &self.lp, self.budget, step)?;
         let batch = Batch::new(&scans, &self.model_cfg, &self.device)
             .map_err(|e| TrainError::Step { step, what: e.to_string() })?;
         Ok((batch, StepPlans { labeled, ..Default::default() }))
@@ -146,7 +146,7 @@ impl TrainStep for SupervisedStep {
     }
 
     fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
-        vec![("labeled", replay_pipeline(&self.pipeline, self.max_points))]
+        vec![("labeled", replay_pipeline(&self.pipeline, self.budget))]
     }
 
     fn eval_models(&self) -> Vec<(&'static str, &Frnet)> {

@@ -272,6 +272,10 @@ fn augment_mixer_and_interp_window_reach_the_pipeline() {
     assert!(e.to_string().contains("mix3d"), "{e}");
 }
 
+fn input_budget(max: usize) -> Budget {
+    Budget { max_points: Some(max), at: BudgetAt::Input }
+}
+
 /// `max_points` reaches every scan a sample is built from: a mixing partner is subsampled like
 /// the primary scan, so a FrustumMix output has about one scan's worth of points, not a
 /// full-density partner's region pasted into a subsampled scan.
@@ -306,7 +310,7 @@ fn mixing_partners_are_subsampled_like_the_primary_scan() {
     let lp = LoopConfig { batch_size: 2, ..Default::default() };
     // Each scan's logged record (through JSON, as events.jsonl holds it) replays it bit for bit
     // through the run's `replay/labeled.toml` pipeline, from the files it names.
-    let replay = mixing::Pipeline::new(plans::replay_pipeline(&pipeline, Some(max))).unwrap();
+    let replay = mixing::Pipeline::new(plans::replay_pipeline(&pipeline, input_budget(max))).unwrap();
     let load = |f: &ScanFiles| {
         let i = set.refs.iter().position(|r| r.points == f.points).unwrap();
         assert_eq!(f.labels, set.refs[i].labels, "labeled scans name their label files");
@@ -314,7 +318,7 @@ fn mixing_partners_are_subsampled_like_the_primary_scan() {
     };
     let mut mixed_in = 0;
     for step in 0..3 {
-        let (scans, records) = labeled_scans(&set, &pipeline, &lp, Some(max), step).unwrap();
+        let (scans, records) = labeled_scans(&set, &pipeline, &lp, input_budget(max), step).unwrap();
         assert_eq!(records.len(), scans.len());
         for (scan, record) in scans.iter().zip(&records) {
             let made = scan.created_count();
@@ -351,4 +355,59 @@ fn subsample_draws_the_points_it_always_drew() {
     }
     assert_eq!(super::subsample(scan.clone(), Some(5000), 1, 1), scan);
     assert_eq!(super::subsample(scan.clone(), None, 1, 1), scan);
+}
+
+/// `max_points_at = "output"`: the pipeline sees full scans (RangeInterpolation fills the
+/// sensor's holes, at the full scan's rate), the budget then cuts the output to exactly
+/// `max_points`, created points included, and the record ends with it and still replays.
+#[test]
+fn output_budget_cuts_after_the_pipeline_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let synth = SynthConfig { sequences: 1, scans_per_sequence: 3, ..Default::default() };
+    crate::synth::write_dataset(&synth, dir.path(), &mut |_, _| {}).unwrap();
+    let data = DataConfig {
+        dataset: DatasetKind::SemanticKitti,
+        root: dir.path().to_path_buf(),
+        train_sequences: Some(vec!["00".into()]),
+        val_sequences: None,
+        max_train_scans: None,
+        max_val_scans: None,
+        max_points: None,
+    };
+    let set = ScanSet::open(&data, crate::data::Split::Train).unwrap();
+    let model = ModelConfig::preset("frnet-tiny", DatasetKind::SemanticKitti).unwrap();
+    let aug = AugmentConfig { train: "authors-train".into(), ..Default::default() };
+    let pipeline = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap();
+    let lp = LoopConfig { batch_size: 2, ..Default::default() };
+    // The CPU scale's budget: a sixth of a synthetic kitti64 scan.
+    let max = 20_000;
+    let (first, last) = (input_budget(max), Budget { max_points: Some(max), at: BudgetAt::Output });
+    let replay = mixing::Pipeline::new(plans::replay_pipeline(&pipeline, last)).unwrap();
+    assert!(matches!(replay.config().steps.last().unwrap().op, mixing::Op::Subsample(_)));
+    let (full, _) = labeled_scans(&set, &pipeline, &lp, Budget::default(), 0).unwrap();
+    let (cut, records) = labeled_scans(&set, &pipeline, &lp, last, 0).unwrap();
+    let (early, _) = labeled_scans(&set, &pipeline, &lp, first, 0).unwrap();
+    for ((f, c), (e, record)) in full.iter().zip(&cut).zip(early.iter().zip(&records)) {
+        assert_eq!(c.len(), max);
+        // The output budget keeps a uniform share: its created share is the full scan's, within
+        // binomial noise; subsampling first makes RangeInterpolation create a larger share.
+        let share = |s: &Scan| s.created_count() as f64 / s.len() as f64;
+        let sd = (share(f) * (1.0 - share(f)) / max as f64).sqrt();
+        assert!((share(c) - share(f)).abs() < 5.0 * sd + 1e-9, "{} vs {}", share(c), share(f));
+        assert!(share(e) > share(f) + 5.0 * sd, "input budget: {} vs full {}", share(e), share(f));
+        // Every kept point is a point of the full output (same pipeline streams).
+        let key = |s: &Scan, i: usize| s.xyzi[i].map(f32::to_bits);
+        let all: std::collections::HashSet<_> = (0..f.len()).map(|i| key(f, i)).collect();
+        assert!((0..c.len()).all(|i| all.contains(&key(c, i))));
+        assert!(
+            matches!(record.plan.steps.last(), Some(mixing::StepPlan::Subsample(_))),
+            "the budget comes last"
+        );
+        assert!(!matches!(record.plan.steps[0], mixing::StepPlan::Subsample(_)));
+        let load = |files: &ScanFiles| {
+            set.load_scan(set.refs.iter().position(|r| r.points == files.points).unwrap()).unwrap()
+        };
+        let others: Vec<Scan> = record.others.iter().map(load).collect();
+        assert_eq!(&replay.apply(&record.plan, &load(&record.input), &others).unwrap(), c);
+    }
 }

@@ -47,7 +47,7 @@ pub struct MeanTeacherStep {
     pub(crate) semi: SemiConfig,
     pub(crate) loss: frnet::train::LossConfig,
     pub(crate) lp: frnet::train::LoopConfig,
-    pub(crate) max_points: Option<usize>,
+    pub(crate) budget: frnet::train::Budget,
     pub model_cfg: ModelConfig,
     pub student_vars: VarMap,
     pub student: Frnet,
@@ -114,7 +114,7 @@ impl MeanTeacherStep {
             semi,
             loss: cfg.loss,
             lp: cfg.train,
-            max_points: cfg.dataset.max_points,
+            budget: cfg.dataset.budget(),
             model_cfg: model_cfg.clone(),
             student_vars,
             student,
@@ -184,8 +184,8 @@ impl TrainStep for MeanTeacherStep {
 
     fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
         vec![
-            ("labeled", frnet::train::plans::replay_pipeline(&self.pipeline, self.max_points)),
-            ("unlabeled", frnet::train::plans::replay_pipeline(&self.view, self.max_points)),
+            ("labeled", frnet::train::plans::replay_pipeline(&self.pipeline, self.budget)),
+            ("unlabeled", frnet::train::plans::replay_pipeline(&self.view, self.budget)),
         ]
     }
 

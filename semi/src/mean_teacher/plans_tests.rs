@@ -36,21 +36,33 @@ fn mix<M: Mixer>(m: &M, plan: &serde_json::Value, a: &Scan, b: &Scan) -> Scan {
 
 #[test]
 fn a_steps_plans_rebuild_the_scans_it_trained_on() {
-    for mixer in ["laser_mix", "frustum_mix", "polar_mix"] {
+    use frnet::train::BudgetAt;
+    let runs =
+        [("laser_mix", BudgetAt::Input), ("frustum_mix", BudgetAt::Input), ("polar_mix", BudgetAt::Input)];
+    // The output budget (after the pipelines) replays too, on both roles.
+    for (mixer, at) in runs.into_iter().chain([("frustum_mix", BudgetAt::Output)]) {
         let dir = tempfile::tempdir().unwrap();
         // The authors' training pipeline on the labeled scans, so that their records hold
         // FrustumMix and InstanceCopy partners.
         let mut cfg = run_cfg(dir.path(), mixer, "");
         cfg.augment.train = "authors-train".into();
+        cfg.dataset.max_points_at = at;
         let kind = cfg.kind().unwrap();
         let mut mt = super::protocol_tests::step_of(&cfg, true);
         let replay: BTreeMap<&str, Pipeline> =
             mt.replay_pipelines().into_iter().map(|(role, c)| (role, Pipeline::new(c).unwrap())).collect();
         let k = 1;
-        let (lab, lab_rec) = labeled_scans(&mt.labeled, &mt.pipeline, &mt.lp, mt.max_points, k).unwrap();
+        let (lab, lab_rec) = labeled_scans(&mt.labeled, &mt.pipeline, &mt.lp, mt.budget, k).unwrap();
         let super::step::Unlabeled { scans: unl, plans: unl_rec, .. } = mt.unlabeled_built(k).unwrap();
         for (scan, r) in lab.iter().zip(&lab_rec).chain(unl.iter().zip(&unl_rec)) {
             assert_eq!(&replayed(&replay, kind, r), scan, "{mixer}: {}", r.input.points.display());
+            if at == BudgetAt::Output {
+                assert_eq!(
+                    scan.len(),
+                    cfg.dataset.max_points.unwrap(),
+                    "{mixer}: the output budget is exact"
+                );
+            }
         }
         assert!(unl_rec.iter().all(|r| r.input.labels.is_none()), "the view runs on points alone");
 

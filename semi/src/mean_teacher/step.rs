@@ -71,8 +71,8 @@ impl MeanTeacherStep {
                 let k = step * n + j;
                 let err = |what: String| TrainError::Step { step, what };
                 let i = sample_index(seed ^ UNLABELED_ORDER, k, self.unlabeled.len());
-                let scan =
-                    subsample(self.unlabeled.load_scan(i)?, self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
+                let (first, last) = (self.budget.input(), self.budget.output());
+                let scan = subsample(self.unlabeled.load_scan(i)?, first, seed ^ UNLABELED_SUBSAMPLE, k);
                 let mut scan = Scan { instance: None, ..scan };
                 let truth = scan.semantic.take();
                 let (plan, out) = self
@@ -82,9 +82,18 @@ impl MeanTeacherStep {
                 let truth = truth.map(|t| {
                     (0..out.len()).map(|p| if out.is_created(p) { ignore } else { t[p] }).collect::<Vec<_>>()
                 });
-                let own = plans::budget(self.max_points, seed ^ UNLABELED_SUBSAMPLE, k);
+                // The output budget keeps the same points of the scan and of its truth.
+                let (out, truth) = match plans::budget(last, seed ^ UNLABELED_SUBSAMPLE, k) {
+                    Some(b) if b.keep < out.len() => {
+                        let keep = b.indices(out.len());
+                        (out.select(&keep), truth.map(|t| keep.iter().map(|&p| t[p]).collect()))
+                    }
+                    _ => (out, truth),
+                };
+                let own = plans::budget(first, seed ^ UNLABELED_SUBSAMPLE, k);
                 let files = plans::ScanFiles::of(&self.unlabeled.refs[i], false);
-                let record = plans::scan_plan("unlabeled", files, own, plan, &[], |_| None);
+                let mut record = plans::scan_plan("unlabeled", files, own, plan, &[], |_| None);
+                record.push_budget(plans::budget(last, seed ^ UNLABELED_SUBSAMPLE, k));
                 Ok((out, truth, record))
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
@@ -137,8 +146,7 @@ impl MeanTeacherStep {
         let semi = self.semi.clone();
         let ignore = self.model_cfg.ignore_index;
         let sched = semi.scheduled(step.saturating_sub(self.start));
-        let (lab_scans, labeled) =
-            labeled_scans(&self.labeled, &self.pipeline, &self.lp, self.max_points, step)?;
+        let (lab_scans, labeled) = labeled_scans(&self.labeled, &self.pipeline, &self.lp, self.budget, step)?;
         let Unlabeled { scans: mut unl_scans, truth, plans: unlabeled } = self.unlabeled_built(step)?;
         let mut plans = StepPlans { labeled, unlabeled, mixed: Vec::new() };
         let lab = self.batch(&lab_scans, step)?;
