@@ -71,14 +71,21 @@ pub fn dry_run(plan: &Plan) -> String {
             d => format!("{d}/{} seeds done", cfg.seeds.len()),
         };
         let seeds: Vec<String> = cfg.seeds.iter().map(u64::to_string).collect();
+        // A supervised cell's mixer is its pipeline's (Fig. 9), not the mean teacher's.
+        let how = match &cfg.run.semi {
+            Some(_) => format!("mixer {}, fraction {}", semi.mixer.name(), semi.fraction),
+            None => {
+                let a = &cfg.run.augment;
+                let ri = if a.range_interp { format!(", RI {}", a.interp_window) } else { String::new() };
+                format!("supervised, augment {} (mixer {}{ri})", a.train, a.mixer)
+            }
+        };
         text.push_str(&format!(
-            "{:>3}  {}  seeds [{}]: preset {}, mixer {}, fraction {}, {} steps, {}  [{state}]\n",
+            "{:>3}  {}  seeds [{}]: preset {}, {how}, {} steps, {}  [{state}]\n",
             c.index,
             c.name,
             seeds.join(","),
             cfg.run.model.preset,
-            semi.mixer.name(),
-            semi.fraction,
             cfg.run.train.steps,
             cfg.run.dataset.summary()
         ));

@@ -112,6 +112,21 @@ fn expands_in_file_order() {
         "{last}"
     );
     assert!(d.contains("mixer laser_mix, fraction 1, 3 steps, synthetic kitti64 6x40  [pending]"), "{d}");
+
+    // A supervised grid names its pipeline's mixer and RangeInterpolation window (Fig. 9, Tab. 7).
+    let src = BASE
+        .replace("[semi]\nthreshold = 0.8\n", "")
+        .replace(
+            "rows = [\"semi.mixer\"]\ncols = [\"fraction\"]",
+            "rows = [\"augment.mixer\"]\ncols = [\"augment.interp_window\"]",
+        )
+        .replace(
+            "semi.mixer = [\"none\", \"laser_mix\"]\nsemi.fraction = [0.01, 0.1]",
+            "augment.mixer = [\"polar_mix\"]\naugment.interp_window = [\"3x1\"]",
+        );
+    let d = dry_run(&plan(&src, &[]).unwrap());
+    let want = "preset frnet-cpu, supervised, augment authors-train (mixer polar_mix, RI 3x1), 3 steps";
+    assert!(d.contains(want), "{d}");
 }
 
 #[test]
