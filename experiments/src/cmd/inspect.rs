@@ -22,11 +22,42 @@ pub enum Format {
 }
 
 impl Format {
-    pub(crate) fn kind(self) -> DatasetKind {
+    fn kind(self) -> DatasetKind {
         match self {
             Format::Kitti => DatasetKind::SemanticKitti,
             Format::Nuscenes => DatasetKind::NuScenes,
             Format::Poss => DatasetKind::SemanticPoss,
+        }
+    }
+}
+
+/// A scan file's format and vertical field of view (`inspect`, `interp-holdout`).
+#[derive(Debug, clap::Args)]
+pub struct SensorArgs {
+    /// File format and label map; guessed from the file name when absent.
+    #[arg(long, value_enum)]
+    format: Option<Format>,
+    /// Upper edge of the vertical FOV in degrees (dataset default when absent).
+    #[arg(long, allow_negative_numbers = true)]
+    fov_up: Option<f32>,
+    /// Lower edge of the vertical FOV in degrees, negative below the horizon.
+    #[arg(long, allow_negative_numbers = true)]
+    fov_down: Option<f32>,
+}
+
+impl SensorArgs {
+    /// `--format`'s dataset, else the one `path`'s name suggests.
+    pub fn kind(&self, path: &Path) -> DatasetKind {
+        self.format.map(Format::kind).unwrap_or_else(|| DatasetKind::guess_from_path(path))
+    }
+
+    /// `kind`'s sensor with `--fov-up` / `--fov-down` applied.
+    pub fn sensor(&self, kind: DatasetKind) -> SensorProfile {
+        let base = kind.sensor();
+        SensorProfile {
+            fov_up_deg: self.fov_up.unwrap_or(base.fov_up_deg),
+            fov_down_deg: self.fov_down.unwrap_or(base.fov_down_deg),
+            ..base
         }
     }
 }
@@ -39,34 +70,22 @@ pub struct Args {
     /// is used when it exists and this flag is absent.
     #[arg(long)]
     labels: Option<PathBuf>,
-    /// File format and label map; guessed from the file name when absent.
-    #[arg(long, value_enum)]
-    format: Option<Format>,
+    #[command(flatten)]
+    sensor: SensorArgs,
     /// Frustum grid as HxW; the dataset's FRNet grid when absent (KITTI 64x512, nuScenes 32x480).
     #[arg(long)]
     grid: Option<GridSize>,
-    /// Upper edge of the vertical FOV in degrees (dataset default when absent).
-    #[arg(long, allow_negative_numbers = true)]
-    fov_up: Option<f32>,
-    /// Lower edge of the vertical FOV in degrees, negative below the horizon.
-    #[arg(long, allow_negative_numbers = true)]
-    fov_down: Option<f32>,
     /// Print one JSON object instead of the text report.
     #[arg(long)]
     json: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let kind = args.format.map(Format::kind).unwrap_or_else(|| DatasetKind::guess_from_path(&args.scan));
+    let kind = args.sensor.kind(&args.scan);
     let labels = args.labels.clone().or_else(|| sibling_labels(kind, &args.scan));
     let scan = load_scan(kind, &args.scan, labels.as_deref())
         .with_context(|| format!("inspecting {}", args.scan.display()))?;
-    let base = kind.sensor();
-    let sensor = SensorProfile {
-        fov_up_deg: args.fov_up.unwrap_or(base.fov_up_deg),
-        fov_down_deg: args.fov_down.unwrap_or(base.fov_down_deg),
-        ..base
-    };
+    let sensor = args.sensor.sensor(kind);
     let (h, w) = args.grid.map(|g| (g.height, g.width)).unwrap_or_else(|| kind.default_grid());
     let grid = FrustumGrid::new(&sensor, h, w).context("--grid / --fov-up / --fov-down")?;
     let report = Report {

@@ -13,7 +13,7 @@ use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-use super::inspect::Format;
+use super::inspect::SensorArgs;
 use super::{require_positive, sibling_labels, GridSize};
 
 #[derive(Debug, clap::Args)]
@@ -24,19 +24,13 @@ pub struct Args {
     /// Labels of the scan, when exactly one scan is given.
     #[arg(long)]
     labels: Option<PathBuf>,
-    /// File format and label map; guessed from the first file name when absent.
-    #[arg(long, value_enum)]
-    format: Option<Format>,
+    /// Format (guessed from the first file name when absent) and field of view.
+    #[command(flatten)]
+    sensor: SensorArgs,
     /// Range grid as HxW; the dataset's RangeInterpolation grid when absent (KITTI 64x2048,
     /// nuScenes 32x1920, SemanticPOSS 40x1920).
     #[arg(long)]
     grid: Option<GridSize>,
-    /// Upper edge of the vertical FOV in degrees (dataset default when absent).
-    #[arg(long, allow_negative_numbers = true)]
-    fov_up: Option<f32>,
-    /// Lower edge of the vertical FOV in degrees, negative below the horizon.
-    #[arg(long, allow_negative_numbers = true)]
-    fov_down: Option<f32>,
     /// Share of the occupied pixels hidden in each draw.
     #[arg(long, default_value_t = 0.05)]
     hide: f64,
@@ -76,13 +70,9 @@ pub fn run(args: Args) -> Result<()> {
     if args.labels.is_some() && args.scans.len() != 1 {
         bail!("--labels names the labels of one scan; {} scans were given", args.scans.len());
     }
-    let kind = args.format.map(Format::kind).unwrap_or_else(|| DatasetKind::guess_from_path(&args.scans[0]));
+    let kind = args.sensor.kind(&args.scans[0]);
     let profile = DatasetProfile::of(kind);
-    let sensor = mixing::SensorProfile {
-        fov_up_deg: args.fov_up.unwrap_or(profile.sensor.fov_up_deg),
-        fov_down_deg: args.fov_down.unwrap_or(profile.sensor.fov_down_deg),
-        ..profile.sensor
-    };
+    let sensor = args.sensor.sensor(kind);
     let (h, w) =
         args.grid.map_or((profile.range_grid.height, profile.range_grid.width), |g| (g.height, g.width));
     let grid = GridSpec::new(&sensor, h, w);

@@ -272,6 +272,22 @@ fn augment_mixer_and_interp_window_reach_the_pipeline() {
     assert!(e.to_string().contains("mix3d"), "{e}");
 }
 
+/// Three synthetic kitti64 scans written under `dir`, as a training split.
+fn synthetic_train_set(dir: &std::path::Path) -> ScanSet {
+    let synth = SynthConfig { sequences: 1, scans_per_sequence: 3, ..Default::default() };
+    crate::synth::write_dataset(&synth, dir, &mut |_, _| {}).unwrap();
+    let data = DataConfig {
+        dataset: DatasetKind::SemanticKitti,
+        root: dir.to_path_buf(),
+        train_sequences: Some(vec!["00".into()]),
+        val_sequences: None,
+        max_train_scans: None,
+        max_val_scans: None,
+        max_points: None,
+    };
+    ScanSet::open(&data, crate::data::Split::Train).unwrap()
+}
+
 fn input_budget(max: usize) -> Budget {
     Budget { max_points: Some(max), at: BudgetAt::Input }
 }
@@ -282,18 +298,7 @@ fn input_budget(max: usize) -> Budget {
 #[test]
 fn mixing_partners_are_subsampled_like_the_primary_scan() {
     let dir = tempfile::tempdir().unwrap();
-    let synth = SynthConfig { sequences: 1, scans_per_sequence: 3, ..Default::default() };
-    crate::synth::write_dataset(&synth, dir.path(), &mut |_, _| {}).unwrap();
-    let data = DataConfig {
-        dataset: DatasetKind::SemanticKitti,
-        root: dir.path().to_path_buf(),
-        train_sequences: Some(vec!["00".into()]),
-        val_sequences: None,
-        max_train_scans: None,
-        max_val_scans: None,
-        max_points: None,
-    };
-    let set = ScanSet::open(&data, crate::data::Split::Train).unwrap();
+    let set = synthetic_train_set(dir.path());
     let full = set.load_scan(1).unwrap().len();
     let max = 400;
     assert!(full > 20 * max, "{full} points: the scans must be much denser than max_points");
@@ -363,18 +368,7 @@ fn subsample_draws_the_points_it_always_drew() {
 #[test]
 fn output_budget_cuts_after_the_pipeline_and_replays() {
     let dir = tempfile::tempdir().unwrap();
-    let synth = SynthConfig { sequences: 1, scans_per_sequence: 3, ..Default::default() };
-    crate::synth::write_dataset(&synth, dir.path(), &mut |_, _| {}).unwrap();
-    let data = DataConfig {
-        dataset: DatasetKind::SemanticKitti,
-        root: dir.path().to_path_buf(),
-        train_sequences: Some(vec!["00".into()]),
-        val_sequences: None,
-        max_train_scans: None,
-        max_val_scans: None,
-        max_points: None,
-    };
-    let set = ScanSet::open(&data, crate::data::Split::Train).unwrap();
+    let set = synthetic_train_set(dir.path());
     let model = ModelConfig::preset("frnet-tiny", DatasetKind::SemanticKitti).unwrap();
     let aug = AugmentConfig { train: "authors-train".into(), ..Default::default() };
     let pipeline = train_pipeline(&aug, DatasetKind::SemanticKitti, &model).unwrap();
