@@ -59,6 +59,7 @@ enum Command {
 
 fn main() -> ExitCode {
     frnet::alloc::tune();
+    reset_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // Help and version go to stdout with status 0, as clap does them.
@@ -95,6 +96,17 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+/// Rust ignores SIGPIPE, so a closed reader (`experiments eval --json | head`) made every
+/// `println!` panic; with the default action the binary ends silently like `cat` or `grep`.
+/// Result files are written to a temporary file and renamed, so an ended grid leaves none half-written.
+fn reset_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first in main, before any thread starts; SIG_DFL is a valid handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

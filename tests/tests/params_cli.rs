@@ -72,3 +72,22 @@ fn unknown_preset_is_one_error_line() {
     let line = run_fails(&["params", "--model", "frnet", "--dataset", "waymo"]);
     assert!(line.contains("waymo"), "{line}");
 }
+
+/// A reader that has gone away (`experiments params | head -1`) ends the binary the way it ends
+/// `cat`: killed by SIGPIPE, silently, where `println!` used to panic with a backtrace.
+#[cfg(unix)]
+#[test]
+fn closed_stdout_ends_quietly_not_in_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = std::process::Command::new(e2e::experiments_bin())
+        .args(["params", "--model", "frnet-cpu"])
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.signal(), Some(13), "SIGPIPE expected: {:?} {stderr}", out.status);
+}
