@@ -175,6 +175,18 @@ fn eval_scores_the_split_and_agrees_with_infer_then_eval_labels() {
     assert!(v["pixels"].is_null() && v["nearest"].is_null(), "a point-wise model has no 2D scores: {v}");
     check_report(&v["points"], 19);
     assert!(f(&v, "seconds") > 0.0);
+    assert!(v["max_points"].is_null(), "{v}");
+
+    // At the training density: 500 points of each scan, so at most 1000 scored, the same draw twice.
+    let gt = |v: &Value| {
+        v["points"]["classes"].as_array().unwrap().iter().map(|c| count(c, "gt_points")).sum::<usize>()
+    };
+    let args =
+        ["eval", "--checkpoint", s(&fx.frnet), "--data", root, "--sequences", "00", "--max-points", "500"];
+    let sub = run_json(&args);
+    assert_eq!(count(&sub, "max_points"), 500);
+    assert!(gt(&sub) <= 1000 && gt(&sub) > 900 && gt(&v) > 2000, "{} of {}", gt(&sub), gt(&v));
+    assert_eq!(sub["points"], run_json(&args)["points"]);
 
     // The same predictions through files: infer on the KITTI root, then score with eval-labels.
     let tmp = tempfile::tempdir().unwrap();
@@ -316,6 +328,8 @@ fn bad_inputs_are_one_error_line_and_exit_2() {
     assert!(line.contains("--knn-search 4") && line.contains("odd"), "{line}");
     let line = run_fails(&["eval", "--checkpoint", ckpt, "--data", root, "--max-scans", "0"]);
     assert!(line.contains("--max-scans"), "{line}");
+    let line = run_fails(&["eval", "--checkpoint", ckpt, "--data", root, "--max-points", "0"]);
+    assert!(line.contains("--max-points"), "{line}");
     // A SemanticKITTI model (20 logits) does not fit SemanticPOSS's 13 classes.
     let line = run_fails(&[
         "eval",

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use candle_core::Device;
 use frnet::data::{read_nuscenes_list, DatasetKind, ScanRef, Split};
-use frnet::eval::{evaluate, load_model, EvalReport, LoadedModel, Predictor};
+use frnet::eval::{evaluate_subsampled, load_model, EvalReport, LoadedModel, Predictor};
 use frnet::knn::{KnnConfig, KnnError};
 use frnet::metrics::{ConfusionMatrix, SegReport};
 use frnet::train::{test_interp, DataConfig, EvalConfig, ScanSet};
@@ -55,7 +55,7 @@ pub struct ModelArgs {
     /// KNN: largest weighted range difference of a voter in metres, 0 disables (RangeNet++ 1.0).
     #[arg(long, value_name = "F")]
     pub knn_cutoff: Option<f32>,
-    /// Seed of the TTA views' random rotation, scale and translation.
+    /// Seed of the TTA views' random rotation, scale and translation (and of `eval --max-points`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
@@ -192,6 +192,10 @@ pub struct Args {
     /// Score at most N scans, evenly spaced over the split.
     #[arg(long, value_name = "N")]
     max_scans: Option<usize>,
+    /// Score at most N random points of each scan (drawn with --seed), e.g. the training budget
+    /// `dataset.max_points`, to see a model at the density it trained on; default the full scans.
+    #[arg(long, value_name = "N")]
+    max_points: Option<usize>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     json: bool,
@@ -266,17 +270,22 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     if let Some(n) = args.max_scans {
         require_positive("--max-scans", n)?;
     }
+    if let Some(n) = args.max_points {
+        require_positive("--max-points", n)?;
+    }
     let plan = args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::SemanticKitti)?;
     let kind = plan.kind;
     let set = scan_set(&args, kind)?;
     let bar = progress::bar(set.len() as u64, "eval", quiet);
-    let report = evaluate(&plan.predictor(), &set, |done| bar.set_position(done as u64))
-        .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
+    let report = evaluate_subsampled(&plan.predictor(), &set, args.max_points, plan.eval.seed, |done| {
+        bar.set_position(done as u64)
+    })
+    .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
     bar.finish_and_clear();
     let map = kind.label_map();
     let names = map.class_names();
     if args.json {
-        println!("{}", to_json(&plan, &report, &names)?);
+        println!("{}", to_json(&plan, &report, &names, args.max_points)?);
         return Ok(());
     }
     let sequences: Vec<&str> = {
@@ -287,8 +296,9 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     };
     let from =
         if sequences.is_empty() { String::new() } else { format!(", sequences {}", sequences.join(",")) };
+    let density = args.max_points.map(|n| format!(", at most {n} points each")).unwrap_or_default();
     println!(
-        "evaluated {} scans ({}{from}) with {} (step {}) in {:.1} s; {}",
+        "evaluated {} scans ({}{from}{density}) with {} (step {}) in {:.1} s; {}",
         report.scans,
         kind.name(),
         plan.checkpoint.display(),
@@ -323,12 +333,18 @@ fn report_json(m: &Option<ConfusionMatrix>, names: &[&str]) -> Result<Value> {
     })
 }
 
-fn to_json(plan: &ModelPlan, report: &EvalReport, names: &[&str]) -> Result<Value> {
+fn to_json(
+    plan: &ModelPlan,
+    report: &EvalReport,
+    names: &[&str],
+    max_points: Option<usize>,
+) -> Result<Value> {
     Ok(json!({
         "checkpoint": plan.checkpoint.display().to_string(),
         "step": plan.loaded.meta.step,
         "dataset": plan.kind.name(),
         "scans": report.scans,
+        "max_points": max_points,
         "seconds": report.seconds,
         "tta": plan.eval.tta,
         "range_interp": plan.interp.is_some(),

@@ -9,4 +9,6 @@ mod predict;
 mod tests;
 
 pub use load::{load_model, LoadedModel};
-pub use predict::{evaluate, EvalError, EvalReport, Prediction, Predictor};
+pub use predict::{
+    evaluate, evaluate_subsampled, EvalError, EvalReport, Prediction, Predictor, EVAL_SUBSAMPLE,
+};

@@ -13,7 +13,7 @@ use crate::data::DataError;
 use crate::knn::{knn_postprocess, KnnError};
 use crate::metrics::{ConfusionMatrix, MetricsError, SegReport};
 use crate::model::Frnet;
-use crate::train::{EvalConfig, ScanSet};
+use crate::train::{subsample, EvalConfig, ScanSet};
 
 /// Why a prediction or an evaluation failed, its source kept.
 #[derive(Debug, thiserror::Error)]
@@ -202,9 +202,22 @@ impl EvalReport {
 }
 
 /// Predicts and scores every scan of `set` (which must have labels).
-pub fn evaluate(
+pub fn evaluate(p: &Predictor, set: &ScanSet, progress: impl FnMut(usize)) -> Result<EvalReport, EvalError> {
+    evaluate_subsampled(p, set, None, 0, progress)
+}
+
+/// The ChaCha stream (xor-ed into the seed) of [`evaluate_subsampled`]'s point draw.
+pub const EVAL_SUBSAMPLE: u64 = 0x0e7a_15ab_5a3b;
+
+/// [`evaluate`] on at most `max_points` random points of each scan, scan `i` drawn from stream
+/// `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model trained under
+/// `dataset.max_points` then meets the density it learned on, where `evaluate` gives it the
+/// sensor's full scans. Only the kept points are scored.
+pub fn evaluate_subsampled(
     p: &Predictor,
     set: &ScanSet,
+    max_points: Option<usize>,
+    seed: u64,
     mut progress: impl FnMut(usize),
 ) -> Result<EvalReport, EvalError> {
     let start = Instant::now();
@@ -212,7 +225,7 @@ pub fn evaluate(
     let mut points = ConfusionMatrix::new(classes);
     let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
     for i in 0..set.len() {
-        let scan = set.load_scan(i)?;
+        let scan = subsample(set.load_scan(i)?, max_points, seed ^ EVAL_SUBSAMPLE, i as u64);
         let gt = scan.semantic.clone().ok_or_else(|| EvalError::NoLabels(set.refs[i].points.clone()))?;
         let pred = p.predict(&scan, i as u64)?;
         points.update(&gt, &pred.labels)?;

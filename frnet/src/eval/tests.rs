@@ -201,3 +201,38 @@ fn evaluate_scores_a_split_from_disk() {
         }
     }
 }
+
+#[test]
+fn evaluate_subsampled_scores_the_budgeted_points_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let velodyne = tmp.path().join("sequences/00/velodyne");
+    let labels = tmp.path().join("sequences/00/labels");
+    for (i, s) in raw_scans()[..2].iter().enumerate() {
+        kitti::write_points(&velodyne.join(format!("{i:06}.bin")), s).unwrap();
+        kitti::write_labels(&labels.join(format!("{i:06}.label")), s.semantic.as_ref().unwrap(), None)
+            .unwrap();
+    }
+    let set = ScanSet::from_refs(KIND, list_kitti_layout(tmp.path(), &["00"], "labels").unwrap());
+    let ignore = KIND.label_map().ignore_index();
+    let (_, model) = build(&ModelConfig::frnet_tiny(KIND), 2);
+    let p = predictor(&model, false, true);
+    let max = scan(0).len() / 3;
+    // Independently: the points the training budget's draw keeps, per scan's own stream.
+    let kept = |seed: u64| -> u64 {
+        (0..2)
+            .map(|i| {
+                let s = crate::train::subsample(scan(i), Some(max), seed ^ EVAL_SUBSAMPLE, i as u64);
+                assert_eq!(s.len(), max);
+                s.semantic.unwrap().iter().filter(|&&l| l != ignore).count() as u64
+            })
+            .sum()
+    };
+    let a = evaluate_subsampled(&p, &set, Some(max), 7, |_| {}).unwrap();
+    assert_eq!(a.points.total(), kept(7));
+    assert_eq!(a.points, evaluate_subsampled(&p, &set, Some(max), 7, |_| {}).unwrap().points);
+    assert_ne!(a.points, evaluate_subsampled(&p, &set, Some(max), 8, |_| {}).unwrap().points);
+    // A budget at or above the scan's size is the full evaluation.
+    let full = evaluate(&p, &set, |_| {}).unwrap();
+    let big = evaluate_subsampled(&p, &set, Some(scan(0).len().max(scan(1).len())), 7, |_| {}).unwrap();
+    assert_eq!(big.points, full.points);
+}
