@@ -91,7 +91,7 @@ impl ModelArgs {
     /// Validates the flags, then loads the checkpoint and checks it against the dataset: `given`
     /// (`--dataset`), else the one the checkpoint records, else `guess()`.
     pub fn plan(&self, given: Option<DatasetKind>, guess: impl FnOnce() -> DatasetKind) -> Result<ModelPlan> {
-        let eval = EvalConfig { tta: self.tta, knn: self.knn()?, seed: self.seed };
+        let eval = EvalConfig { tta: self.tta, knn: self.knn()?, seed: self.seed, max_points: None };
         let loaded = load_model(&self.checkpoint, &Device::Cpu)?;
         let spec = loaded.meta.eval.clone();
         let kind = given.or(spec.as_ref().map(|s| s.dataset)).unwrap_or_else(guess);

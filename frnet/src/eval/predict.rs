@@ -201,18 +201,19 @@ impl EvalReport {
     }
 }
 
-/// Predicts and scores every scan of `set` (which must have labels).
+/// Predicts and scores every scan of `set` (which must have labels), each in full or, with
+/// `eval.max_points`, that many of its points.
 pub fn evaluate(p: &Predictor, set: &ScanSet, progress: impl FnMut(usize)) -> Result<EvalReport, EvalError> {
-    evaluate_subsampled(p, set, None, 0, progress)
+    evaluate_subsampled(p, set, p.eval.max_points, p.eval.seed, progress)
 }
 
 /// The ChaCha stream (xor-ed into the seed) of [`evaluate_subsampled`]'s point draw.
 pub const EVAL_SUBSAMPLE: u64 = 0x0e7a_15ab_5a3b;
 
-/// [`evaluate`] on at most `max_points` random points of each scan, scan `i` drawn from stream
-/// `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model trained under
-/// `dataset.max_points` then meets the density it learned on, where `evaluate` gives it the
-/// sensor's full scans. Only the kept points are scored.
+/// [`evaluate`] on at most `max_points` random points of each scan (`None`: all), scan `i` drawn
+/// from stream `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model trained under
+/// `dataset.max_points` then meets the density it learned on. Only the kept points are scored;
+/// test-time RangeInterpolation sees the subsampled scan.
 pub fn evaluate_subsampled(
     p: &Predictor,
     set: &ScanSet,

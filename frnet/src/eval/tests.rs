@@ -231,6 +231,11 @@ fn evaluate_subsampled_scores_the_budgeted_points_only() {
     assert_eq!(a.points.total(), kept(7));
     assert_eq!(a.points, evaluate_subsampled(&p, &set, Some(max), 7, |_| {}).unwrap().points);
     assert_ne!(a.points, evaluate_subsampled(&p, &set, Some(max), 8, |_| {}).unwrap().points);
+    // A run file's `eval.max_points` (validation during training) is the same draw.
+    let mut budgeted = predictor(&model, false, true);
+    budgeted.eval.max_points = Some(max);
+    budgeted.eval.seed = 7;
+    assert_eq!(evaluate(&budgeted, &set, |_| {}).unwrap().points, a.points);
     // A budget at or above the scan's size is the full evaluation.
     let full = evaluate(&p, &set, |_| {}).unwrap();
     let big = evaluate_subsampled(&p, &set, Some(scan(0).len().max(scan(1).len())), 7, |_| {}).unwrap();

@@ -165,8 +165,13 @@ pub struct EvalConfig {
     pub tta: bool,
     /// KNN post-processing for per-pixel models (RangeNet++ defaults).
     pub knn: crate::knn::KnnConfig,
-    /// Seed of the TTA views' random rotation / scale / translation.
+    /// Seed of the TTA views' random rotation / scale / translation, and of `max_points`' draw.
     pub seed: u64,
+    /// Score at most this many random points of each validation scan, e.g. `dataset.max_points`:
+    /// a model trained on a point budget then meets the density it learned on. Unset, the
+    /// sensor's full scans, as the paper validates (it also trains on them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_points: Option<usize>,
 }
 
 /// The extension slot of a run file for crates above frnet: `semi` puts its `[semi]` table
@@ -279,6 +284,9 @@ impl<S> TrainConfig<S> {
         self.optimizer.validate().map_err(|e| ConfigError::key("optimizer", e))?;
         self.schedule.validate().map_err(|e| ConfigError::key("schedule", e))?;
         self.eval.knn.validate().map_err(|e| ConfigError::key("eval.knn", e))?;
+        if self.eval.max_points == Some(0) {
+            return Err(ConfigError::key("eval.max_points", "must be at least 1"));
+        }
         if !["frustum_mix", "laser_mix", "polar_mix", "none"].contains(&self.augment.mixer.as_str()) {
             let why = format!(
                 "unknown mixer '{}' (expected frustum_mix, laser_mix, polar_mix or none)",

@@ -201,6 +201,9 @@ fn config_errors_name_the_key() {
     assert!(err("[model.overrides]\nwidth = 3\n").contains("model.overrides.width"));
     assert!(err("[loop]\ngrad_clip = -1.0\n").contains("loop.grad_clip"));
     assert!(err("[loop]\nbogus = 1\n").contains("bogus"));
+    assert!(err("[eval]\nmax_points = 0\n").contains("eval.max_points"));
+    let v = <TrainConfig>::from_toml(&format!("{base}[eval]\nmax_points = 20000\n"), "r").unwrap();
+    assert_eq!(v.eval.max_points, Some(20_000));
     let e = <TrainConfig>::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
     assert_eq!(e.key_name(), Some("model.preset"), "{e}");
     assert!(e.to_string().starts_with("run.toml: model.preset: unknown preset 'resnet'"), "{e}");
