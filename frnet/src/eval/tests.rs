@@ -169,17 +169,22 @@ fn per_pixel_models_give_knn_nearest_and_pixel_predictions() {
     }
 }
 
-#[test]
-fn evaluate_scores_a_split_from_disk() {
-    let tmp = tempfile::tempdir().unwrap();
-    let velodyne = tmp.path().join("sequences/00/velodyne");
-    let labels = tmp.path().join("sequences/00/labels");
+/// Scans 0 and 1 with their labels as sequence 00 of a KITTI-layout folder under `root`.
+fn two_scan_split(root: &std::path::Path) -> ScanSet {
+    let velodyne = root.join("sequences/00/velodyne");
+    let labels = root.join("sequences/00/labels");
     for (i, s) in raw_scans()[..2].iter().enumerate() {
         kitti::write_points(&velodyne.join(format!("{i:06}.bin")), s).unwrap();
         kitti::write_labels(&labels.join(format!("{i:06}.label")), s.semantic.as_ref().unwrap(), None)
             .unwrap();
     }
-    let set = ScanSet::from_refs(KIND, list_kitti_layout(tmp.path(), &["00"], "labels").unwrap());
+    ScanSet::from_refs(KIND, list_kitti_layout(root, &["00"], "labels").unwrap())
+}
+
+#[test]
+fn evaluate_scores_a_split_from_disk() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = two_scan_split(tmp.path());
     assert!(set.labelled());
     let ignore = KIND.label_map().ignore_index();
     let scored: u64 =
@@ -205,14 +210,7 @@ fn evaluate_scores_a_split_from_disk() {
 #[test]
 fn evaluate_subsampled_scores_the_budgeted_points_only() {
     let tmp = tempfile::tempdir().unwrap();
-    let velodyne = tmp.path().join("sequences/00/velodyne");
-    let labels = tmp.path().join("sequences/00/labels");
-    for (i, s) in raw_scans()[..2].iter().enumerate() {
-        kitti::write_points(&velodyne.join(format!("{i:06}.bin")), s).unwrap();
-        kitti::write_labels(&labels.join(format!("{i:06}.label")), s.semantic.as_ref().unwrap(), None)
-            .unwrap();
-    }
-    let set = ScanSet::from_refs(KIND, list_kitti_layout(tmp.path(), &["00"], "labels").unwrap());
+    let set = two_scan_split(tmp.path());
     let ignore = KIND.label_map().ignore_index();
     let (_, model) = build(&ModelConfig::frnet_tiny(KIND), 2);
     let p = predictor(&model, false, true);
