@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use candle_core::Device;
 use frnet::data::{read_nuscenes_list, DatasetKind, ScanRef, Split};
-use frnet::eval::{evaluate_subsampled, load_model, EvalReport, LoadedModel, Predictor};
+use frnet::eval::{evaluate, load_model, EvalReport, LoadedModel, Predictor};
 use frnet::knn::{KnnConfig, KnnError};
 use frnet::metrics::{ConfusionMatrix, SegReport};
 use frnet::train::{test_interp, DataConfig, EvalConfig, ScanSet};
@@ -273,19 +273,19 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     if let Some(n) = args.max_points {
         require_positive("--max-points", n)?;
     }
-    let plan = args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::SemanticKitti)?;
+    let mut plan = args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::SemanticKitti)?;
+    // Validation's own mechanism (`eval.max_points`), drawn with --seed.
+    plan.eval.max_points = args.max_points;
     let kind = plan.kind;
     let set = scan_set(&args, kind)?;
     let bar = progress::bar(set.len() as u64, "eval", quiet);
-    let report = evaluate_subsampled(&plan.predictor(), &set, args.max_points, plan.eval.seed, |done| {
-        bar.set_position(done as u64)
-    })
-    .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
+    let report = evaluate(&plan.predictor(), &set, |done| bar.set_position(done as u64))
+        .with_context(|| format!("evaluating {}", plan.checkpoint.display()))?;
     bar.finish_and_clear();
     let map = kind.label_map();
     let names = map.class_names();
     if args.json {
-        println!("{}", to_json(&plan, &report, &names, args.max_points)?);
+        println!("{}", to_json(&plan, &report, &names)?);
         return Ok(());
     }
     let sequences: Vec<&str> = {
@@ -333,18 +333,13 @@ fn report_json(m: &Option<ConfusionMatrix>, names: &[&str]) -> Result<Value> {
     })
 }
 
-fn to_json(
-    plan: &ModelPlan,
-    report: &EvalReport,
-    names: &[&str],
-    max_points: Option<usize>,
-) -> Result<Value> {
+fn to_json(plan: &ModelPlan, report: &EvalReport, names: &[&str]) -> Result<Value> {
     Ok(json!({
         "checkpoint": plan.checkpoint.display().to_string(),
         "step": plan.loaded.meta.step,
         "dataset": plan.kind.name(),
         "scans": report.scans,
-        "max_points": max_points,
+        "max_points": plan.eval.max_points,
         "seconds": report.seconds,
         "tta": plan.eval.tta,
         "range_interp": plan.interp.is_some(),
