@@ -203,3 +203,61 @@ fn finished_results(out: &Path) -> Vec<PathBuf> {
     found.sort();
     found
 }
+
+/// `[extra_eval]` added to a finished grid: scored from each run's last checkpoint without
+/// training (the result's training record stays as it was), and equal to the scores of a grid
+/// that had it from the start, for a supervised cell and a mean-teacher cell (the teacher).
+#[test]
+fn an_extra_eval_added_later_scores_what_it_would_have_from_the_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let (later, start) = (dir.path().join("later"), dir.path().join("start"));
+    let dense = ["--set", "extra_eval.dense.max_points=700", "--set", "extra_eval.dense.seed=3"];
+    let cells = ["0", "3"]; // Sup.-only and FrustumMix
+    for c in cells {
+        let o = smoke(dir.path(), "semi_1pct.toml", &later, &["--cell", c]);
+        assert!(o.status.success(), "cell {c}: {}", text(&o).1);
+        let o = smoke(dir.path(), "semi_1pct.toml", &start, &[&["--cell", c][..], &dense].concat());
+        assert!(o.status.success(), "cell {c} with the extra eval: {}", text(&o).1);
+    }
+    let before = finished_results(&later);
+    let trained: Vec<serde_json::Value> =
+        before.iter().map(|f| serde_json::from_slice(&std::fs::read(f).unwrap()).unwrap()).collect();
+    for c in cells {
+        let o = smoke(dir.path(), "semi_1pct.toml", &later, &[&["--cell", c][..], &dense].concat());
+        let (_, stderr) = text(&o);
+        assert!(o.status.success(), "scoring cell {c}: {stderr}");
+        assert!(stderr.contains("ran 0 (cell, seed) runs, 1 already finished"), "{stderr}");
+        assert!(stderr.contains("scored the new extra_eval of 1 finished runs"), "{stderr}");
+    }
+    assert_eq!(finished_results(&later).len(), 2);
+    for (f, was) in before.iter().zip(&trained) {
+        let now: serde_json::Value = serde_json::from_slice(&std::fs::read(f).unwrap()).unwrap();
+        let rel = f.strip_prefix(&later).unwrap();
+        let ref_: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(start.join(rel)).unwrap()).unwrap();
+        for key in ["metrics", "per_class", "curve", "wall_s", "finished_at"] {
+            assert_eq!(now[key], was[key], "{}: {key} changed by scoring", rel.display());
+        }
+        let dense = &now["extra"]["dense"];
+        assert!(dense["miou"].as_f64().is_some(), "{}: {now}", rel.display());
+        assert_eq!(
+            dense,
+            &ref_["extra"]["dense"],
+            "{}: scored later ≠ scored at the end of training",
+            rel.display()
+        );
+        assert_eq!(now["config"]["extra_eval"], ref_["config"]["extra_eval"]);
+    }
+    // Without the checkpoint there is nothing to score: a one-line error, the result untouched.
+    let sup = before.iter().find(|f| f.to_string_lossy().contains("mixer=none")).unwrap();
+    std::fs::remove_dir_all(sup.parent().unwrap().join("checkpoints")).unwrap();
+    let kept = std::fs::read(sup).unwrap();
+    let o = smoke(dir.path(), "semi_1pct.toml", &later, &["--cell", "0", "--set", "extra_eval.tta.tta=true"]);
+    let (_, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("scoring extra_eval tta:") && stderr.contains("no checkpoint to score"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(sup).unwrap(), kept);
+}

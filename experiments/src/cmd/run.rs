@@ -42,6 +42,9 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     let done = run_grid(&plan, &mut exec, args.cell.as_deref(), quiet).map_err(|e| anyhow!(e))?;
     print!("{}", done.table);
     eprintln!("ran {} (cell, seed) runs, {} already finished", done.ran, done.skipped);
+    if done.rescored > 0 {
+        eprintln!("scored the new extra_eval of {} finished runs from their last checkpoint", done.rescored);
+    }
     for f in &done.files {
         eprintln!("wrote {}", f.display());
     }

@@ -58,6 +58,10 @@ pub trait Executor {
     }
 
     fn run_cell(&mut self, run: &CellPlan, progress: &Progress) -> Result<CellResult, String>;
+
+    /// The extra evaluations `names` of a finished (cell, seed)'s final model, without training:
+    /// an `[extra_eval]` added to (or changed in) a finished grid.
+    fn evaluate_extra(&mut self, run: &CellPlan, names: &[String]) -> Result<Vec<(String, Metrics)>, String>;
 }
 
 /// The run file of a cell's seed: the cell's run with `loop.seed = seed` and `output = dir`,
@@ -156,13 +160,8 @@ impl Executor for SemiExecutor {
         let names: Vec<&str> = names_owned.iter().map(String::as_str).collect();
         let r = report.report(&names);
         let per_class = OrderedMap(r.classes.iter().map(|c| (c.name.clone(), c.iou)).collect());
-        let mut extra = Vec::new();
-        let val = sr.train_loop.val_set().ok_or("the run has no validation split")?;
-        for (name, eval) in &run.cell.cfg.extra_eval {
-            let p = sr.train_loop.predictor(sr.eval_model(), *eval);
-            let r = evaluate(&p, val, |_| {}).map_err(|e| format!("extra_eval.{name}: {e}"))?;
-            extra.push((name.clone(), Metrics::of(&r, &names)));
-        }
+        let all: Vec<String> = run.cell.cfg.extra_eval.keys().cloned().collect();
+        let extra = extra_evals(&sr, &run.cell.cfg, &all)?;
         Ok(CellResult {
             metrics: Metrics::of(report, &names),
             per_class,
@@ -171,4 +170,32 @@ impl Executor for SemiExecutor {
             steps: outcome.steps,
         })
     }
+
+    fn evaluate_extra(&mut self, run: &CellPlan, names: &[String]) -> Result<Vec<(String, Metrics)>, String> {
+        let cfg = semi_run_config(&run.cell.cfg, run.seed, run.dir.to_path_buf());
+        let end = cfg.train.steps;
+        let mut sr = SemiRun::new(cfg).map_err(|e| e.to_string())?;
+        let last = run.dir.join("checkpoints").join("last");
+        match resume_if_started(&mut sr, run.dir)? {
+            Some(step) if step == end => extra_evals(&sr, &run.cell.cfg, names),
+            Some(step) => Err(format!("{}: is at step {step}, not the run's end ({end})", last.display())),
+            None => Err(format!("{}: no checkpoint to score the extra evaluations with", last.display())),
+        }
+    }
+}
+
+/// The extra evaluations `names` of `cfg` on the run's validation split, with its evaluated
+/// model (the teacher of a mean-teacher run).
+fn extra_evals(sr: &SemiRun, cfg: &RunConfig, names: &[String]) -> Result<Vec<(String, Metrics)>, String> {
+    let classes = sr.train_loop.eval_spec().classes;
+    let classes: Vec<&str> = classes.iter().map(String::as_str).collect();
+    let val = sr.train_loop.val_set().ok_or("the run has no validation split")?;
+    let mut out = Vec::new();
+    for name in names {
+        let eval = cfg.extra_eval.get(name).ok_or_else(|| format!("extra_eval.{name}: not in the file"))?;
+        let p = sr.train_loop.predictor(sr.eval_model(), *eval);
+        let r = evaluate(&p, val, |_| {}).map_err(|e| format!("extra_eval.{name}: {e}"))?;
+        out.push((name.clone(), Metrics::of(&r, &classes)));
+    }
+    Ok(out)
 }

@@ -40,9 +40,9 @@ fn axis_position(summary: &Summary, key: &str) -> Option<usize> {
     first.axes.iter().position(|(p, _)| p == key || short(p) == key)
 }
 
-/// Every cell's comparison (`None` for a reference itself, or with no common seed), in cell
-/// order; empty without `table.compare`.
-pub fn paired(summary: &Summary) -> Vec<Option<Paired>> {
+/// Every cell's comparison under evaluation `eval` (`main` or an extra one's name; `None` for
+/// a reference itself, or with no common seed), in cell order; empty without `table.compare`.
+pub fn paired(summary: &Summary, eval: &str) -> Vec<Option<Paired>> {
     let Some(compare) = summary.table.compare else { return Vec::new() };
     let keys: Vec<(String, String)> = summary
         .cells
@@ -68,7 +68,7 @@ pub fn paired(summary: &Summary) -> Vec<Option<Paired>> {
             .records
             .iter()
             .filter(|r| r.cell == cell.name)
-            .filter_map(|r| Some((r.seed, r.eval("main")?.get(metric)?)))
+            .filter_map(|r| Some((r.seed, r.eval(eval)?.get(metric)?)))
             .collect();
         v.sort_by_key(|x| x.0);
         v
@@ -100,8 +100,14 @@ pub fn paired(summary: &Summary) -> Vec<Option<Paired>> {
         .collect()
 }
 
-/// The paired table in Markdown (percentage points), or nothing without `table.compare`.
-pub fn paired_md(summary: &Summary, pairs: &[Option<Paired>], label: impl Fn(&CellInfo) -> String) -> String {
+/// The paired table of evaluation `eval` in Markdown (percentage points), or nothing without
+/// `table.compare`.
+pub fn paired_md(
+    summary: &Summary,
+    eval: &str,
+    pairs: &[Option<Paired>],
+    label: impl Fn(&CellInfo) -> String,
+) -> String {
     if pairs.iter().all(Option::is_none) {
         return String::new();
     }
@@ -109,8 +115,12 @@ pub fn paired_md(summary: &Summary, pairs: &[Option<Paired>], label: impl Fn(&Ce
         Some(Compare::Previous) => "the previous row",
         _ => "the first row",
     };
+    let of = match eval {
+        "main" => String::new(),
+        e => format!(", evaluation {}", summary.label(e)),
+    };
     let mut md = format!(
-        "\n## Paired differences against {against} ({}, percentage points)\n\n\
+        "\n## Paired differences against {against} ({}{of}, percentage points)\n\n\
          Per-seed differences on shared splits and seeds: mean ± sample std, the seeds that agree in \
          sign with the mean, and * where |mean| exceeds the std (at least 2 seeds).\n\n\
          | cell | against | Δ (pp) | agree | per seed |\n|---|---|---|---|---|\n",

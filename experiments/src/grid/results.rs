@@ -207,14 +207,54 @@ pub fn read_result(path: &Path) -> Option<ResultRecord> {
 /// does not invalidate finished results.
 const PRESENTATION: [&str; 5] = ["title", "table", "output", "seeds", "scale"];
 
+/// The extra evaluations score the final checkpoint and leave training alone: a change there
+/// re-scores a finished result (see [`stale_evals`]) instead of invalidating it.
+const EVALUATION: &str = "extra_eval";
+
 fn comparable(config: &serde_json::Value) -> serde_json::Value {
     let mut c = config.clone();
     if let Some(o) = c.as_object_mut() {
-        for k in PRESENTATION {
-            o.remove(k);
+        for k in PRESENTATION.iter().chain([&EVALUATION]) {
+            o.remove(*k);
         }
     }
     c
+}
+
+/// The extra evaluations of `config` (the cell document now) that `rec` lacks or scored with
+/// other settings, by name.
+pub fn stale_evals(rec: &ResultRecord, config: &serde_json::Value) -> Vec<String> {
+    let Some(now) = config.get(EVALUATION).and_then(|v| v.as_object()) else { return Vec::new() };
+    let then = rec.config.get(EVALUATION);
+    now.iter()
+        .filter(|(name, eval)| {
+            rec.extra.get(name).is_none() || then.and_then(|t| t.get(name.as_str())) != Some(eval)
+        })
+        .map(|(name, _)| name.clone())
+        .collect()
+}
+
+/// `rec` with the extra evaluations `scored` (made under `config`'s settings) in place of
+/// any it held under those names.
+pub fn with_evals(
+    mut rec: ResultRecord,
+    scored: Vec<(String, Metrics)>,
+    config: &serde_json::Value,
+) -> ResultRecord {
+    let now = config.get(EVALUATION);
+    for (name, m) in scored {
+        match rec.extra.0.iter_mut().find(|(k, _)| *k == name) {
+            Some(slot) => slot.1 = m,
+            None => rec.extra.0.push((name.clone(), m)),
+        }
+        if let (Some(o), Some(eval)) = (rec.config.as_object_mut(), now.and_then(|n| n.get(&name))) {
+            let evals = o.entry(EVALUATION).or_insert_with(|| serde_json::json!({}));
+            if let Some(e) = evals.as_object_mut() {
+                e.insert(name, eval.clone());
+            }
+        }
+    }
+    rec
 }
 
 /// The finished record of (cell, seed) under `out`, if any; one made with another

@@ -11,7 +11,9 @@ use serde::Serialize;
 use super::config::TableSpec;
 use super::exec::{CellPlan, Executor, Progress};
 use super::plan::{run_dir, Cell, Plan};
-use super::results::{finished, result_path, unix_now, write_jsonl, write_result, ResultRecord};
+use super::results::{
+    finished, result_path, stale_evals, unix_now, with_evals, write_jsonl, write_result, ResultRecord,
+};
 use super::summary::{note, CellInfo, Summary};
 use crate::progress;
 
@@ -28,6 +30,8 @@ pub struct Failure {
 pub struct RunOutcome {
     pub ran: usize,
     pub skipped: usize,
+    /// Finished (cell, seed)s whose new or changed extra evaluations were scored.
+    pub rescored: usize,
     /// The (cell, seed)s that failed; the others ran to the end.
     pub failed: Vec<Failure>,
     /// The Markdown table.
@@ -60,16 +64,21 @@ pub fn dry_run(plan: &Plan) -> String {
     for c in &plan.cells {
         let cfg = &c.cfg;
         let semi = cfg.semi();
-        let done = cfg
+        let records: Vec<ResultRecord> = cfg
             .seeds
             .iter()
-            .filter(|&&s| super::results::read_result(&result_path(out, &c.name, s)).is_some())
-            .count();
-        let state = match done {
+            .filter_map(|&s| super::results::read_result(&result_path(out, &c.name, s)))
+            .collect();
+        let mut state = match records.len() {
             0 => "pending".to_string(),
             d if d == cfg.seeds.len() => "done".to_string(),
             d => format!("{d}/{} seeds done", cfg.seeds.len()),
         };
+        let now = cell_json(c);
+        let stale = records.iter().filter(|r| !stale_evals(r, &now).is_empty()).count();
+        if stale > 0 {
+            state.push_str(&format!(", {stale} to score with the new extra_eval"));
+        }
         let seeds: Vec<String> = cfg.seeds.iter().map(u64::to_string).collect();
         // A supervised cell's mixer is its pipeline's (Fig. 9), not the mean teacher's.
         let how = match &cfg.run.semi {
@@ -203,10 +212,18 @@ pub fn run_grid(
         .flat_map(|c| c.cfg.seeds.iter().map(move |&s| (c.index, s, run_dir(out_ref, &c.name, s))))
         .collect();
     let mut pending = Vec::new();
+    let mut rescore = Vec::new();
     for (i, s, dir) in &dirs {
         let cell = &plan.cells[*i];
-        if finished(&out, &cell.name, *s, &cell_json(cell))?.is_none() {
-            pending.push(CellPlan { cell, seed: *s, dir });
+        let now = cell_json(cell);
+        match finished(&out, &cell.name, *s, &now)? {
+            None => pending.push(CellPlan { cell, seed: *s, dir }),
+            Some(rec) => {
+                let names = stale_evals(&rec, &now);
+                if !names.is_empty() {
+                    rescore.push((CellPlan { cell, seed: *s, dir }, rec, names));
+                }
+            }
         }
     }
     write_grid_toml(plan)?;
@@ -220,9 +237,11 @@ pub fn run_grid(
             );
         }
     }
-    exec.prepare(&pending)?;
+    let mut to_prepare = pending.clone();
+    to_prepare.extend(rescore.iter().map(|r| r.0));
+    exec.prepare(&to_prepare)?;
     let multi = MultiProgress::new();
-    let cells_bar = multi.add(progress::bar(pending.len() as u64, "cells", quiet));
+    let cells_bar = multi.add(progress::bar((pending.len() + rescore.len()) as u64, "cells", quiet));
     let step_bar = if quiet || cells_bar.is_hidden() {
         ProgressBar::hidden()
     } else {
@@ -230,6 +249,28 @@ pub fn run_grid(
     };
     let prog = Progress { bar: step_bar };
     let mut failed = Vec::new();
+    // A finished run's new or changed `[extra_eval]`: scored from its final checkpoint.
+    let mut rescored = 0;
+    for (run, rec, names) in rescore {
+        cells_bar.set_message(format!("{} seed {}: scoring {}", run.cell.name, run.seed, names.join(", ")));
+        match exec.evaluate_extra(&run, &names) {
+            Ok(scored) => {
+                let rec = with_evals(rec, scored, &cell_json(run.cell));
+                write_result(&run.dir.join("result.json"), &rec)?;
+                rescored += 1;
+            }
+            Err(error) => {
+                let error = format!("scoring extra_eval {}: {error}", names.join(", "));
+                prog.println(format!("cell {} seed {} failed: {error}", run.cell.name, run.seed));
+                failed.push(Failure { cell: run.cell.name.clone(), seed: run.seed, error });
+            }
+        }
+        cells_bar.inc(1);
+    }
+    if rescored > 0 {
+        refresh(plan)?;
+    }
+    let rescore_failures = failed.len();
     for run in &pending {
         cells_bar.set_message(format!("{} seed {}", run.cell.name, run.seed));
         let start = Instant::now();
@@ -270,7 +311,8 @@ pub fn run_grid(
     prog.bar.finish_and_clear();
     cells_bar.finish_and_clear();
     let (table, files) = refresh(plan)?;
-    Ok(RunOutcome { ran: pending.len() - failed.len(), skipped, failed, table, files })
+    let ran = pending.len() - (failed.len() - rescore_failures);
+    Ok(RunOutcome { ran, skipped, rescored, failed, table, files })
 }
 
 /// `experiments report DIR`: the summary again from `DIR/results.jsonl` alone.

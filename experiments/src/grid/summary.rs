@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use frnet::data::io::atomic_write;
 
 use super::config::{TableSpec, METRICS};
+use super::paired::{paired, paired_md, Paired};
 use super::plan::value_text;
 use super::results::ResultRecord;
 
@@ -83,7 +84,18 @@ impl Summary<'_> {
             .collect()
     }
 
-    fn label<'s>(&'s self, text: &'s str) -> &'s str {
+    /// `main`, then every extra evaluation of any cell, each once.
+    pub(super) fn eval_names(&self) -> Vec<String> {
+        let mut v = vec!["main".to_string()];
+        for e in self.cells.iter().flat_map(|c| &c.evals) {
+            if !v.contains(e) {
+                v.push(e.clone());
+            }
+        }
+        v
+    }
+
+    pub(super) fn label<'s>(&'s self, text: &'s str) -> &'s str {
         self.table.labels.get(text).map_or(text, String::as_str)
     }
 
@@ -133,7 +145,8 @@ impl Summary<'_> {
     /// The main table in Markdown.
     pub fn table_md(&self) -> Result<String, String> {
         let keys = self.axis_keys();
-        let pairs = super::paired::paired(self);
+        let pairs: Vec<(String, Vec<Option<Paired>>)> =
+            self.eval_names().into_iter().map(|e| (e.clone(), paired(self, &e))).collect();
         let (rows, cols) = self.table.shape(&keys);
         let mut row_keys: Vec<Vec<Coord>> = Vec::new();
         let mut col_keys: Vec<Vec<Coord>> = Vec::new();
@@ -161,9 +174,12 @@ impl Summary<'_> {
                     .filter_map(|rec| rec.eval(&e).and_then(|x| x.get(&m)))
                     .collect();
                 let pos = self.cells.iter().position(|c| c.name == cell.name).unwrap_or(0);
-                let main = m == self.table.metric && e == "main";
-                let mark =
-                    main && pairs.get(pos).and_then(Option::as_ref).is_some_and(|p| p.exceeds_spread());
+                let of_eval = pairs.iter().find(|(name, _)| *name == e).map(|(_, p)| p);
+                let mark = m == self.table.metric
+                    && of_eval
+                        .and_then(|p| p.get(pos))
+                        .and_then(Option::as_ref)
+                        .is_some_and(Paired::exceeds_spread);
                 cells.push((ri, ci, format!("{}{}", pct(&vals), if mark { " *" } else { "" }), pos));
             }
         }
@@ -229,11 +245,12 @@ impl Summary<'_> {
 
     pub fn markdown(&self) -> Result<String, String> {
         let mut md = format!("# {}\n\n{}\n{}\n", self.title, self.table_md()?, self.note);
-        let pairs = super::paired::paired(self);
         if self.table.compare.is_some() {
             md.push_str("* the paired difference against the reference row exceeds its spread (below).\n");
         }
-        md.push_str(&super::paired::paired_md(self, &pairs, |c| self.cell_label(c)));
+        for e in self.eval_names() {
+            md.push_str(&paired_md(self, &e, &paired(self, &e), |c| self.cell_label(c)));
+        }
         if self.table.per_class {
             md.push_str(&format!("\n## Per-class IoU (%)\n\n{}", self.per_class_md()));
         }
@@ -244,27 +261,17 @@ impl Summary<'_> {
     /// evaluation (`EVAL.METRIC` for the extra ones).
     pub fn csv(&self) -> String {
         let keys = self.axis_keys();
-        let evals: Vec<String> = std::iter::once("main".to_string())
-            .chain(self.cells.iter().flat_map(|c| c.evals.clone()))
-            .fold(Vec::new(), |mut v, e| {
-                if !v.contains(&e) {
-                    v.push(e);
-                }
-                v
-            });
+        let evals = self.eval_names();
         let mut head: Vec<String> = vec!["cell".into()];
         head.extend(keys.iter().map(|(_, n)| n.clone()));
         head.push("n_seeds".into());
-        let pairs = super::paired::paired(self);
+        let pairs: Vec<Vec<Option<Paired>>> = evals.iter().map(|e| paired(self, e)).collect();
         if self.table.compare.is_some() {
-            for h in [
-                "paired_reference",
-                "paired_delta_mean_pp",
-                "paired_delta_std_pp",
-                "paired_agree",
-                "paired_n",
-            ] {
-                head.push(h.into());
+            for e in &evals {
+                let p = if e == "main" { String::new() } else { format!("{e}.") };
+                for h in ["reference", "delta_mean_pp", "delta_std_pp", "agree", "n"] {
+                    head.push(format!("{p}paired_{h}"));
+                }
             }
         }
         for e in &evals {
@@ -282,16 +289,18 @@ impl Summary<'_> {
             row.push(recs.len().to_string());
             if self.table.compare.is_some() {
                 let pos = self.cells.iter().position(|c| c.name == cell.name).unwrap_or(0);
-                match pairs.get(pos).and_then(Option::as_ref) {
-                    Some(p) => {
-                        let (m, sd) = p.mean_std().unwrap_or((f64::NAN, None));
-                        row.push(self.cells[p.reference].name.clone());
-                        row.push(format!("{:.4}", 100.0 * m));
-                        row.push(sd.map_or(String::new(), |s| format!("{:.4}", 100.0 * s)));
-                        row.push(p.agreeing().to_string());
-                        row.push(p.diffs.len().to_string());
+                for of_eval in &pairs {
+                    match of_eval.get(pos).and_then(Option::as_ref) {
+                        Some(p) => {
+                            let (m, sd) = p.mean_std().unwrap_or((f64::NAN, None));
+                            row.push(self.cells[p.reference].name.clone());
+                            row.push(format!("{:.4}", 100.0 * m));
+                            row.push(sd.map_or(String::new(), |s| format!("{:.4}", 100.0 * s)));
+                            row.push(p.agreeing().to_string());
+                            row.push(p.diffs.len().to_string());
+                        }
+                        None => row.extend(std::iter::repeat_n(String::new(), 5)),
                     }
-                    None => row.extend(std::iter::repeat_n(String::new(), 5)),
                 }
             }
             for e in &evals {

@@ -56,6 +56,8 @@ fn names(p: &Plan) -> Vec<&str> {
 #[derive(Default)]
 struct Fake {
     ran: Vec<(String, u64)>,
+    /// (cell, seed, extra evaluations) scored without training.
+    scored: Vec<(String, u64, Vec<String>)>,
 }
 
 fn score(index: usize, seed: u64) -> f64 {
@@ -75,6 +77,14 @@ impl Executor for Fake {
             curve: Default::default(),
             steps: run.cell.cfg.run.train.steps,
         })
+    }
+
+    fn evaluate_extra(&mut self, run: &CellPlan, names: &[String]) -> Result<Vec<(String, Metrics)>, String> {
+        self.scored.push((run.cell.name.clone(), run.seed, names.to_vec()));
+        let m = score(run.cell.index, run.seed) + 0.05;
+        let metrics =
+            Metrics { miou: m, miou_sk_api: m / 2.0, macc: m, oacc: 0.9, miou_2d: None, miou_nearest: None };
+        Ok(names.iter().map(|n| (n.clone(), metrics.clone())).collect())
     }
 }
 
@@ -308,6 +318,10 @@ fn summary_table_csv_and_report() {
     let out2 = dir.path().join("out2");
     let p = plan_out(BASE, &["extra_eval.knn.tta=true", "table.cols=['fraction','eval']"], &out2);
     assert!(p.cells[0].cfg.extra_eval["knn"].tta);
+    // An extra evaluation is the main `[eval]` with its own keys over it.
+    let q = plan(BASE, &["eval.max_points=500", "eval.seed=4", "extra_eval.knn.seed=7"]).unwrap();
+    let knn = q.cells[0].cfg.extra_eval["knn"];
+    assert_eq!((knn.max_points, knn.seed), (Some(500), 7));
     let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
     assert!(
         r.table.starts_with("| mixer \\ fraction / eval | 1%, main | 1%, knn | 0.1, main |"),
@@ -456,6 +470,13 @@ impl Executor for FailsOn {
         }
         self.1.run_cell(run, p)
     }
+
+    fn evaluate_extra(&mut self, run: &CellPlan, names: &[String]) -> Result<Vec<(String, Metrics)>, String> {
+        if run.cell.index == self.0 {
+            return Err("no checkpoint (test)".into());
+        }
+        self.1.evaluate_extra(run, names)
+    }
 }
 
 #[test]
@@ -479,16 +500,31 @@ fn a_failed_cell_is_recorded_and_the_others_run() {
     assert!(!err.exists());
 }
 
-/// Scores that vary by seed, so paired differences have a spread.
-struct Noisy;
+/// Scores that vary by seed, so paired differences have a spread; an extra evaluation scores
+/// seed `s` as the main one scores seed `2 − s`.
+#[derive(Default)]
+struct Noisy {
+    ran: usize,
+    scored: usize,
+}
 
 const NOISY: [[f64; 3]; 4] = [[0.30, 0.32, 0.31], [0.40, 0.41, 0.42], [0.33, 0.36, 0.32], [0.41, 0.40, 0.44]];
 
 impl Executor for Noisy {
     fn run_cell(&mut self, run: &CellPlan, p: &Progress) -> Result<CellResult, String> {
+        self.ran += 1;
         let mut r = Fake::default().run_cell(run, p)?;
         r.metrics.miou = NOISY[run.cell.index][run.seed as usize];
         Ok(r)
+    }
+
+    fn evaluate_extra(&mut self, run: &CellPlan, names: &[String]) -> Result<Vec<(String, Metrics)>, String> {
+        self.scored += 1;
+        let mut m = Fake::default().evaluate_extra(run, names)?;
+        for (_, x) in &mut m {
+            x.miou = NOISY[run.cell.index][2 - run.seed as usize];
+        }
+        Ok(m)
     }
 }
 
@@ -497,7 +533,7 @@ fn paired_differences_against_the_first_row() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='first'"], &out);
-    let r = run_grid(&p, &mut Noisy, None, true).unwrap();
+    let r = run_grid(&p, &mut Noisy::default(), None, true).unwrap();
     // LaserMix 1 %: +3, +4, +1 over Sup.-only (mean 2.7, std 1.5: beyond its spread, 3/3 agree);
     // LaserMix 10 %: +1, −1, +2 (mean 0.7 within its std 1.5, 2/3 agree).
     let expected = "| mixer \\ fraction | 1% | 0.1 |\n|---|---|---|\n\
@@ -528,10 +564,57 @@ fn paired_differences_against_the_first_row() {
     assert!(seeds.contains("\"mixer=laser_mix,fraction=0.01\",laser_mix,0.01,1,36.0000,"), "{seeds}");
     // Against the previous row: with two rows it is the same comparison.
     let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='previous'"], &dir.path().join("prev"));
-    let r = run_grid(&p, &mut Noisy, None, true).unwrap();
+    let r = run_grid(&p, &mut Noisy::default(), None, true).unwrap();
     assert_eq!(r.table, expected);
     // Comparing needs an axis to compare along.
     let e =
         plan(BASE, &["table.rows=['metric']", "table.cols=['mixer','fraction']", "table.compare='first'"]);
     assert!(e.unwrap_err().contains("table.compare"), "compare along a pseudo-axis");
+}
+
+#[test]
+fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let sets = ["seeds=[0,1,2]", "table.compare='first'"];
+    let mut exec = Noisy::default();
+    run_grid(&plan_out(BASE, &sets, &out), &mut exec, None, true).unwrap();
+    assert_eq!((exec.ran, exec.scored), (12, 0));
+    let dense = [&sets[..], &["extra_eval.dense.max_points=100", "table.cols=['fraction','eval']"]].concat();
+    let p = plan_out(BASE, &dense, &out);
+    assert!(dry_run(&p).contains("[done, 3 to score with the new extra_eval]"), "{}", dry_run(&p));
+    let mut exec = Noisy::default();
+    let r = run_grid(&p, &mut exec, None, true).unwrap();
+    assert_eq!((exec.ran, exec.scored, r.ran, r.rescored, r.skipped), (0, 12, 0, 12, 12));
+    assert!(r.table.starts_with("| mixer \\ fraction / eval | 1%, main | 1%, dense |"), "{}", r.table);
+    // Sup.-only 1 % scored 31, 32, 30 (seeds reversed): the same mean; LaserMix 1 % now +1, +4, +3.
+    assert!(r.table.contains("| Sup.-only | 31.0 ± 1.0 | 31.0 ± 1.0 |"), "{}", r.table);
+    let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
+    assert_eq!(rec.extra.get("dense").map(|m| m.miou), Some(0.31));
+    assert_eq!(rec.config["extra_eval"]["dense"]["max_points"], 100);
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("(miou, evaluation dense, percentage points)"), "{md}");
+    assert!(
+        md.contains("| LaserMix, 1% | Sup.-only, 1% | +2.7 ± 1.5 * | 3/3 | 0: +1.0, 1: +4.0, 2: +3.0 |"),
+        "{md}"
+    );
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains(",paired_n,dense.paired_reference,"), "{csv}");
+    // Scored once: a rerun has nothing to do; a changed setting scores again.
+    let mut exec = Noisy::default();
+    run_grid(&p, &mut exec, None, true).unwrap();
+    assert_eq!((exec.ran, exec.scored), (0, 0));
+    let changed = [&sets[..], &["extra_eval.dense.max_points=200"]].concat();
+    let mut exec = Noisy::default();
+    run_grid(&plan_out(BASE, &changed, &out), &mut exec, None, true).unwrap();
+    assert_eq!((exec.ran, exec.scored), (0, 12));
+    let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
+    assert_eq!(rec.config["extra_eval"]["dense"]["max_points"], 200);
+    // A failure to score is reported and leaves the result as it was.
+    let third = [&sets[..], &["extra_eval.third.tta=true"]].concat();
+    let r = run_grid(&plan_out(BASE, &third, &out), &mut FailsOn(0, Fake::default()), None, true).unwrap();
+    assert_eq!((r.rescored, r.failed.len(), r.ran), (9, 3, 0));
+    assert!(r.failed[0].error.contains("scoring extra_eval third: no checkpoint (test)"), "{:?}", r.failed);
+    let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
+    assert!(rec.extra.get("third").is_none() && rec.extra.get("dense").is_some());
 }
