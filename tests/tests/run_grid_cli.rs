@@ -222,6 +222,16 @@ fn an_extra_eval_added_later_scores_what_it_would_have_from_the_start() {
     let before = finished_results(&later);
     let trained: Vec<serde_json::Value> =
         before.iter().map(|f| serde_json::from_slice(&std::fs::read(f).unwrap()).unwrap()).collect();
+    // What training wrote: the event log and the last checkpoint's files.
+    let written = |f: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let run = f.parent().unwrap();
+        let last = run.join("checkpoints/last");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&last).unwrap().map(|e| e.unwrap().path()).collect();
+        files.push(run.join("events.jsonl"));
+        files.sort();
+        files.into_iter().map(|p| (p.clone(), std::fs::read(&p).unwrap())).collect()
+    };
+    let training: Vec<_> = before.iter().map(|f| written(f)).collect();
     for c in cells {
         let o = smoke(dir.path(), "semi_1pct.toml", &later, &[&["--cell", c][..], &dense].concat());
         let (_, stderr) = text(&o);
@@ -230,6 +240,9 @@ fn an_extra_eval_added_later_scores_what_it_would_have_from_the_start() {
         assert!(stderr.contains("scored the new extra_eval of 1 finished runs"), "{stderr}");
     }
     assert_eq!(finished_results(&later).len(), 2);
+    for (f, files) in before.iter().zip(&training) {
+        assert!(written(f) == *files, "{}: scoring rewrote a training file", f.display());
+    }
     for (f, was) in before.iter().zip(&trained) {
         let now: serde_json::Value = serde_json::from_slice(&std::fs::read(f).unwrap()).unwrap();
         let rel = f.strip_prefix(&later).unwrap();
@@ -240,6 +253,13 @@ fn an_extra_eval_added_later_scores_what_it_would_have_from_the_start() {
         }
         let dense = &now["extra"]["dense"];
         assert!(dense["miou"].as_f64().is_some(), "{}: {now}", rel.display());
+        // 700 points of each scan, not the main evaluation's every point.
+        assert_ne!(
+            dense,
+            &now["metrics"],
+            "{}: the extra evaluation's settings were not applied",
+            rel.display()
+        );
         assert_eq!(
             dense,
             &ref_["extra"]["dense"],

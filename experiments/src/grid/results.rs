@@ -222,7 +222,8 @@ fn comparable(config: &serde_json::Value) -> serde_json::Value {
 }
 
 /// The extra evaluations of `config` (the cell document now) that `rec` lacks or scored with
-/// other settings, by name.
+/// other settings, by name. The merged tables are compared as written: spelling out a default
+/// (`tta = false`) scores again, a default changed in code does not.
 pub fn stale_evals(rec: &ResultRecord, config: &serde_json::Value) -> Vec<String> {
     let Some(now) = config.get(EVALUATION).and_then(|v| v.as_object()) else { return Vec::new() };
     let then = rec.config.get(EVALUATION);
@@ -232,6 +233,29 @@ pub fn stale_evals(rec: &ResultRecord, config: &serde_json::Value) -> Vec<String
         })
         .map(|(name, _)| name.clone())
         .collect()
+}
+
+/// `rec` as the file now has it: only the extra evaluations `config` (the cell document) names,
+/// scored with its settings, so a removed or not yet re-scored evaluation shows nowhere.
+pub fn current_evals(mut rec: ResultRecord, config: &serde_json::Value) -> ResultRecord {
+    let stale = stale_evals(&rec, config);
+    let now = config.get(EVALUATION).and_then(|v| v.as_object());
+    let keep = |name: &str| now.is_some_and(|n| n.contains_key(name)) && !stale.iter().any(|s| s == name);
+    rec.extra.0.retain(|(name, _)| keep(name));
+    if let Some(o) = rec.config.as_object_mut() {
+        let evals: serde_json::Map<String, serde_json::Value> = now
+            .into_iter()
+            .flatten()
+            .filter(|(name, _)| keep(name))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        if evals.is_empty() {
+            o.remove(EVALUATION);
+        } else {
+            o.insert(EVALUATION.to_string(), serde_json::Value::Object(evals));
+        }
+    }
+    rec
 }
 
 /// `rec` with the extra evaluations `scored` (made under `config`'s settings) in place of

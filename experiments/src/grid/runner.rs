@@ -12,7 +12,8 @@ use super::config::TableSpec;
 use super::exec::{CellPlan, Executor, Progress};
 use super::plan::{run_dir, Cell, Plan};
 use super::results::{
-    finished, result_path, stale_evals, unix_now, with_evals, write_jsonl, write_result, ResultRecord,
+    current_evals, finished, result_path, stale_evals, unix_now, with_evals, write_jsonl, write_result,
+    ResultRecord,
 };
 use super::summary::{note, CellInfo, Summary};
 use crate::progress;
@@ -77,7 +78,7 @@ pub fn dry_run(plan: &Plan) -> String {
         let now = cell_json(c);
         let stale = records.iter().filter(|r| !stale_evals(r, &now).is_empty()).count();
         if stale > 0 {
-            state.push_str(&format!(", {stale} to score with the new extra_eval"));
+            state.push_str(&format!(", {stale} to score with a new or changed extra_eval"));
         }
         let seeds: Vec<String> = cfg.seeds.iter().map(u64::to_string).collect();
         // A supervised cell's mixer is its pipeline's (Fig. 9), not the mean teacher's.
@@ -156,7 +157,8 @@ fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
     for c in &plan.cells {
         let now = cell_json(c);
         for &s in &c.cfg.seeds {
-            if let Some(mut r) = finished(out, &c.name, s, &now)? {
+            if let Some(r) = finished(out, &c.name, s, &now)? {
+                let mut r = current_evals(r, &now);
                 // Presentation keys follow the current file, so `report` shows the same table.
                 if let (Some(o), Some(now)) = (r.config.as_object_mut(), now.as_object()) {
                     for k in ["title", "table"] {
@@ -253,14 +255,22 @@ pub fn run_grid(
     let mut rescored = 0;
     for (run, rec, names) in rescore {
         cells_bar.set_message(format!("{} seed {}: scoring {}", run.cell.name, run.seed, names.join(", ")));
+        let error_file = run.dir.join("error.txt");
         match exec.evaluate_extra(&run, &names) {
             Ok(scored) => {
                 let rec = with_evals(rec, scored, &cell_json(run.cell));
                 write_result(&run.dir.join("result.json"), &rec)?;
+                let _ = std::fs::remove_file(&error_file);
                 rescored += 1;
             }
             Err(error) => {
-                let error = format!("scoring extra_eval {}: {error}", names.join(", "));
+                // The result stays as it was; without the evaluation in the table.
+                let error = format!(
+                    "scoring extra_eval {}: {error} (the result is kept; drop the evaluation from the file, or delete {} to train it again)",
+                    names.join(", "),
+                    run.dir.display()
+                );
+                atomic_write(&error_file, format!("{error}\n").as_bytes()).map_err(|e| e.to_string())?;
                 prog.println(format!("cell {} seed {} failed: {error}", run.cell.name, run.seed));
                 failed.push(Failure { cell: run.cell.name.clone(), seed: run.seed, error });
             }
@@ -321,13 +331,20 @@ pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
     let mut records = records;
     records.sort_by_key(|r| (r.index, r.seed));
     let mut cells: Vec<CellInfo> = Vec::new();
+    // Every cell lists every evaluation any record has, as the grid's file gives them to all.
+    let mut evals: Vec<String> = Vec::new();
+    for (k, _) in records.iter().flat_map(|r| &r.extra.0) {
+        if !evals.contains(k) {
+            evals.push(k.clone());
+        }
+    }
     for r in &records {
         if !cells.iter().any(|c| c.name == r.cell) {
             cells.push(CellInfo {
                 index: r.index,
                 name: r.cell.clone(),
                 axes: r.axes.0.clone(),
-                evals: r.extra.0.iter().map(|(k, _)| k.clone()).collect(),
+                evals: evals.clone(),
             });
         }
     }

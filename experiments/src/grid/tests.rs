@@ -73,7 +73,7 @@ impl Executor for Fake {
         Ok(CellResult {
             metrics: metrics.clone(),
             per_class: OrderedMap(vec![("car".into(), Some(m)), ("road".into(), None)]),
-            extra: OrderedMap(vec![("knn".into(), metrics)]),
+            extra: OrderedMap(run.cell.cfg.extra_eval.keys().map(|k| (k.clone(), metrics.clone())).collect()),
             curve: Default::default(),
             steps: run.cell.cfg.run.train.steps,
         })
@@ -264,7 +264,7 @@ fn resumes_and_rejects_changed_configs() {
 fn summary_table_csv_and_report() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let p = plan_out(BASE, &["seeds=[0,1]", "table.per_class=true"], &out);
+    let p = plan_out(BASE, &["seeds=[0,1]", "table.per_class=true", "extra_eval.knn.tta=true"], &out);
     let mut fake = Fake::default();
     // Run three of the four cells.
     for i in ["0", "1", "2"] {
@@ -582,10 +582,16 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     assert_eq!((exec.ran, exec.scored), (12, 0));
     let dense = [&sets[..], &["extra_eval.dense.max_points=100", "table.cols=['fraction','eval']"]].concat();
     let p = plan_out(BASE, &dense, &out);
-    assert!(dry_run(&p).contains("[done, 3 to score with the new extra_eval]"), "{}", dry_run(&p));
+    assert!(dry_run(&p).contains("[done, 3 to score with a new or changed extra_eval]"), "{}", dry_run(&p));
+    // `--cell` scores that cell's seeds only.
+    let mut exec = Noisy::default();
+    let r = run_grid(&p, &mut exec, Some("1"), true).unwrap();
+    assert_eq!((exec.ran, exec.scored, r.rescored), (0, 3, 3));
     let mut exec = Noisy::default();
     let r = run_grid(&p, &mut exec, None, true).unwrap();
-    assert_eq!((exec.ran, exec.scored, r.ran, r.rescored, r.skipped), (0, 12, 0, 12, 12));
+    assert_eq!((exec.ran, exec.scored, r.ran, r.rescored, r.skipped), (0, 9, 0, 9, 12));
+    let (reported, _) = report(&out).unwrap();
+    assert_eq!(reported, r.table, "report shows the run's table");
     assert!(r.table.starts_with("| mixer \\ fraction / eval | 1%, main | 1%, dense |"), "{}", r.table);
     // Sup.-only 1 % scored 31, 32, 30 (seeds reversed): the same mean; LaserMix 1 % now +1, +4, +3.
     assert!(r.table.contains("| Sup.-only | 31.0 ± 1.0 | 31.0 ± 1.0 |"), "{}", r.table);
@@ -610,11 +616,24 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     assert_eq!((exec.ran, exec.scored), (0, 12));
     let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
     assert_eq!(rec.config["extra_eval"]["dense"]["max_points"], 200);
-    // A failure to score is reported and leaves the result as it was.
-    let third = [&sets[..], &["extra_eval.third.tta=true"]].concat();
-    let r = run_grid(&plan_out(BASE, &third, &out), &mut FailsOn(0, Fake::default()), None, true).unwrap();
+    // A failure to score is reported beside the run and leaves the result as it was; the
+    // table and results.jsonl show only the evaluations the file names, as scored for it.
+    let third = [&sets[..], &["extra_eval.third.tta=true", "table.cols=['fraction','eval']"]].concat();
+    let p = plan_out(BASE, &third, &out);
+    let r = run_grid(&p, &mut FailsOn(0, Fake::default()), None, true).unwrap();
     assert_eq!((r.rescored, r.failed.len(), r.ran), (9, 3, 0));
     assert!(r.failed[0].error.contains("scoring extra_eval third: no checkpoint (test)"), "{:?}", r.failed);
+    let err = out.join("cells/mixer=none,fraction=0.01/seed-0/error.txt");
+    assert!(std::fs::read_to_string(&err).unwrap().contains("the result is kept"));
     let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
     assert!(rec.extra.get("third").is_none() && rec.extra.get("dense").is_some());
+    assert!(!r.table.contains("dense"), "a dropped evaluation leaves the table: {}", r.table);
+    let lines = read_jsonl(&out.join("results.jsonl")).unwrap();
+    assert!(lines.iter().all(|l| l.extra.get("dense").is_none()));
+    assert_eq!(lines.iter().filter(|l| l.extra.get("third").is_some()).count(), 9);
+    assert_eq!(report(&out).unwrap().0, r.table);
+    // Scored on the rerun, its error file gone.
+    let r = run_grid(&p, &mut Fake::default(), None, true).unwrap();
+    assert_eq!((r.rescored, r.failed.len()), (3, 0));
+    assert!(!err.exists());
 }
