@@ -15,7 +15,7 @@ use frnet::data::{read_nuscenes_list, DatasetKind, ScanRef, Split};
 use frnet::eval::{evaluate, load_model, EvalReport, LoadedModel, Predictor};
 use frnet::knn::{KnnConfig, KnnError};
 use frnet::metrics::{ConfusionMatrix, SegReport};
-use frnet::train::{test_interp, DataConfig, EvalConfig, ScanSet};
+use frnet::train::{test_interp, BudgetAt, DataConfig, EvalConfig, ScanSet};
 use mixing::RangeInterp;
 use serde_json::{json, Value};
 
@@ -91,7 +91,7 @@ impl ModelArgs {
     /// Validates the flags, then loads the checkpoint and checks it against the dataset: `given`
     /// (`--dataset`), else the one the checkpoint records, else `guess()`.
     pub fn plan(&self, given: Option<DatasetKind>, guess: impl FnOnce() -> DatasetKind) -> Result<ModelPlan> {
-        let eval = EvalConfig { tta: self.tta, knn: self.knn()?, seed: self.seed, max_points: None };
+        let eval = EvalConfig { tta: self.tta, knn: self.knn()?, seed: self.seed, ..Default::default() };
         let loaded = load_model(&self.checkpoint, &Device::Cpu)?;
         let spec = loaded.meta.eval.clone();
         let kind = given.or(spec.as_ref().map(|s| s.dataset)).unwrap_or_else(guess);
@@ -196,9 +196,19 @@ pub struct Args {
     /// `dataset.max_points`, to see a model at the density it trained on; default the full scans.
     #[arg(long, value_name = "N")]
     max_points: Option<usize>,
+    /// Where --max-points cuts a scan: before test-time RangeInterpolation (`input`) or after
+    /// it (`output`, as `dataset.max_points_at = "output"` trains).
+    #[arg(long, value_enum, value_name = "AT", default_value = "input")]
+    max_points_at: At,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum At {
+    Input,
+    Output,
 }
 
 /// Every `len / max`-th ref, as `ScanSet::open` spaces `max_val_scans`.
@@ -273,9 +283,16 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     if let Some(n) = args.max_points {
         require_positive("--max-points", n)?;
     }
+    if args.max_points_at == At::Output && args.max_points.is_none() {
+        bail!("--max-points-at output: needs --max-points N (the budget it places)");
+    }
     let mut plan = args.model.plan(args.dataset.map(Dataset::kind), || DatasetKind::SemanticKitti)?;
-    // Validation's own mechanism (`eval.max_points`), drawn with --seed.
+    // Validation's own mechanism (`eval.max_points`, `eval.max_points_at`), drawn with --seed.
     plan.eval.max_points = args.max_points;
+    plan.eval.max_points_at = match args.max_points_at {
+        At::Input => BudgetAt::Input,
+        At::Output => BudgetAt::Output,
+    };
     let kind = plan.kind;
     let set = scan_set(&args, kind)?;
     let bar = progress::bar(set.len() as u64, "eval", quiet);
@@ -296,7 +313,8 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     };
     let from =
         if sequences.is_empty() { String::new() } else { format!(", sequences {}", sequences.join(",")) };
-    let density = args.max_points.map(|n| format!(", at most {n} points each")).unwrap_or_default();
+    let after = if args.max_points_at == At::Output { " after test-time RI" } else { "" };
+    let density = args.max_points.map(|n| format!(", at most {n} points each{after}")).unwrap_or_default();
     println!(
         "evaluated {} scans ({}{from}{density}) with {} (step {}) in {:.1} s; {}",
         report.scans,
@@ -340,6 +358,7 @@ fn to_json(plan: &ModelPlan, report: &EvalReport, names: &[&str]) -> Result<Valu
         "dataset": plan.kind.name(),
         "scans": report.scans,
         "max_points": plan.eval.max_points,
+        "max_points_at": plan.eval.max_points_at,
         "seconds": report.seconds,
         "tta": plan.eval.tta,
         "range_interp": plan.interp.is_some(),

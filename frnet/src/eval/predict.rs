@@ -13,7 +13,7 @@ use crate::data::DataError;
 use crate::knn::{knn_postprocess, KnnError};
 use crate::metrics::{ConfusionMatrix, MetricsError, SegReport};
 use crate::model::Frnet;
-use crate::train::{subsample, EvalConfig, ScanSet};
+use crate::train::{subsample, Budget, EvalConfig, ScanSet};
 
 /// Why a prediction or an evaluation failed, its source kept.
 #[derive(Debug, thiserror::Error)]
@@ -89,18 +89,28 @@ impl Predictor<'_> {
     /// Predicts `scan` (labels, if any, in training ids: they only feed the 2D target).
     /// `seed_index` keys the TTA draws, so a scan's prediction does not depend on its position.
     pub fn predict(&self, scan: &Scan, seed_index: u64) -> Result<Prediction, EvalError> {
+        self.predict_input(&self.interpolate(scan)?, seed_index)
+    }
+
+    /// The scan as the model meets it: with test-time RangeInterpolation's points added when
+    /// the predictor has one.
+    pub fn interpolate(&self, scan: &Scan) -> Result<Scan, EvalError> {
+        Ok(match &self.interp {
+            Some(ri) => ri.run(&mut ChaCha8Rng::seed_from_u64(0), scan)?.1,
+            None => scan.clone(),
+        })
+    }
+
+    /// [`Self::predict`] of a scan already [`Self::interpolate`]d: labels of its measured points.
+    pub fn predict_input(&self, input: &Scan, seed_index: u64) -> Result<Prediction, EvalError> {
         let cfg = &self.model.cfg;
         let ignore = cfg.ignore_index as usize;
         let k = cfg.num_classes;
-        let input = match &self.interp {
-            Some(ri) => ri.run(&mut ChaCha8Rng::seed_from_u64(0), scan)?.1,
-            None => scan.clone(),
-        };
         let originals = input.original_indices();
         let views = if self.eval.tta {
             let mut rng =
                 ChaCha8Rng::seed_from_u64(self.eval.seed ^ seed_index.wrapping_mul(0x2545_f491_4f6c_dd1d));
-            tta_views(&input, &mut rng)?
+            tta_views(input, &mut rng)?
         } else {
             vec![input.clone()]
         };
@@ -204,20 +214,21 @@ impl EvalReport {
 /// Predicts and scores every scan of `set` (which must have labels), each in full or, with
 /// `eval.max_points`, that many of its points.
 pub fn evaluate(p: &Predictor, set: &ScanSet, progress: impl FnMut(usize)) -> Result<EvalReport, EvalError> {
-    evaluate_subsampled(p, set, p.eval.max_points, p.eval.seed, progress)
+    evaluate_subsampled(p, set, p.eval.budget(), p.eval.seed, progress)
 }
 
 /// The ChaCha stream (xor-ed into the seed) of [`evaluate_subsampled`]'s point draw.
 pub const EVAL_SUBSAMPLE: u64 = 0x0e7a_15ab_5a3b;
 
-/// [`evaluate`] on at most `max_points` random points of each scan (`None`: all), scan `i` drawn
-/// from stream `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model trained under
-/// `dataset.max_points` then meets the density it learned on. Only the kept points are scored;
-/// test-time RangeInterpolation sees the subsampled scan.
+/// [`evaluate`] on at most `budget.max_points` random points of each scan (`None`: all), scan
+/// `i` drawn from stream `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model
+/// trained under `dataset.max_points` then meets the density it learned on. The budget cuts
+/// the scan before test-time RangeInterpolation (`input`) or after it (`output`, with the
+/// created points); only the measured points among those kept are scored.
 pub fn evaluate_subsampled(
     p: &Predictor,
     set: &ScanSet,
-    max_points: Option<usize>,
+    budget: Budget,
     seed: u64,
     mut progress: impl FnMut(usize),
 ) -> Result<EvalReport, EvalError> {
@@ -226,9 +237,13 @@ pub fn evaluate_subsampled(
     let mut points = ConfusionMatrix::new(classes);
     let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
     for i in 0..set.len() {
-        let scan = subsample(set.load_scan(i)?, max_points, seed ^ EVAL_SUBSAMPLE, i as u64);
-        let gt = scan.semantic.clone().ok_or_else(|| EvalError::NoLabels(set.refs[i].points.clone()))?;
-        let pred = p.predict(&scan, i as u64)?;
+        let (stream, k) = (seed ^ EVAL_SUBSAMPLE, i as u64);
+        let scan = subsample(set.load_scan(i)?, budget.input(), stream, k);
+        let input = subsample(p.interpolate(&scan)?, budget.output(), stream, k);
+        let labels =
+            input.semantic.as_ref().ok_or_else(|| EvalError::NoLabels(set.refs[i].points.clone()))?;
+        let gt: Vec<u32> = input.original_indices().into_iter().map(|j| labels[j]).collect();
+        let pred = p.predict_input(&input, k)?;
         points.update(&gt, &pred.labels)?;
         if let Some(n) = &pred.nearest {
             nearest.get_or_insert_with(|| ConfusionMatrix::new(classes)).update(&gt, n)?;

@@ -18,7 +18,7 @@ use crate::checkpoint::{save_checkpoint, CheckpointMeta};
 use crate::data::{kitti, list_kitti_layout, DatasetKind};
 use crate::model::{Frnet, ModelConfig};
 use crate::synth::{generate_scan, SynthConfig};
-use crate::train::{test_interp, EvalConfig, ScanSet};
+use crate::train::{test_interp, Budget, BudgetAt, EvalConfig, ScanSet};
 
 const KIND: DatasetKind = DatasetKind::SemanticKitti;
 
@@ -225,10 +225,10 @@ fn evaluate_subsampled_scores_the_budgeted_points_only() {
             })
             .sum()
     };
-    let a = evaluate_subsampled(&p, &set, Some(max), 7, |_| {}).unwrap();
+    let a = evaluate_subsampled(&p, &set, at_input(max), 7, |_| {}).unwrap();
     assert_eq!(a.points.total(), kept(7));
-    assert_eq!(a.points, evaluate_subsampled(&p, &set, Some(max), 7, |_| {}).unwrap().points);
-    assert_ne!(a.points, evaluate_subsampled(&p, &set, Some(max), 8, |_| {}).unwrap().points);
+    assert_eq!(a.points, evaluate_subsampled(&p, &set, at_input(max), 7, |_| {}).unwrap().points);
+    assert_ne!(a.points, evaluate_subsampled(&p, &set, at_input(max), 8, |_| {}).unwrap().points);
     // A run file's `eval.max_points` (validation during training) is the same draw.
     let mut budgeted = predictor(&model, false, true);
     budgeted.eval.max_points = Some(max);
@@ -236,6 +236,44 @@ fn evaluate_subsampled_scores_the_budgeted_points_only() {
     assert_eq!(evaluate(&budgeted, &set, |_| {}).unwrap().points, a.points);
     // A budget at or above the scan's size is the full evaluation.
     let full = evaluate(&p, &set, |_| {}).unwrap();
-    let big = evaluate_subsampled(&p, &set, Some(scan(0).len().max(scan(1).len())), 7, |_| {}).unwrap();
+    let big = evaluate_subsampled(&p, &set, at_input(scan(0).len().max(scan(1).len())), 7, |_| {}).unwrap();
     assert_eq!(big.points, full.points);
+}
+
+fn at_input(max: usize) -> Budget {
+    Budget { max_points: Some(max), at: BudgetAt::Input }
+}
+
+#[test]
+fn an_output_budget_cuts_after_test_time_interpolation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = two_scan_split(tmp.path());
+    let ignore = KIND.label_map().ignore_index();
+    let (_, model) = build(&ModelConfig::frnet_tiny(KIND), 2);
+    let p = predictor(&model, false, true);
+    let max = scan(0).len() / 3;
+    let output = Budget { max_points: Some(max), at: BudgetAt::Output };
+    // The interpolated scan (measured points and created ones) is what the draw picks from;
+    // the measured points among the kept ones are scored.
+    let (mut scored, mut created) = (0u64, 0usize);
+    for i in 0..2 {
+        let full = p.interpolate(&scan(i)).unwrap();
+        assert!(full.len() > scan(i).len(), "test-time RI created points");
+        let kept = crate::train::subsample(full, Some(max), 7 ^ EVAL_SUBSAMPLE, i as u64);
+        assert_eq!(kept.len(), max);
+        let labels = kept.semantic.as_ref().unwrap();
+        let measured = kept.original_indices();
+        created += max - measured.len();
+        scored += measured.iter().filter(|&&j| labels[j] != ignore).count() as u64;
+    }
+    assert!(created > 0, "some created points share the budget");
+    let out = evaluate_subsampled(&p, &set, output, 7, |_| {}).unwrap();
+    assert_eq!(out.points.total(), scored);
+    assert_ne!(out.points, evaluate_subsampled(&p, &set, at_input(max), 7, |_| {}).unwrap().points);
+    // Without interpolation the two are one draw of the measured scan.
+    let plain = predictor(&model, false, false);
+    assert_eq!(
+        evaluate_subsampled(&plain, &set, output, 7, |_| {}).unwrap().points,
+        evaluate_subsampled(&plain, &set, at_input(max), 7, |_| {}).unwrap().points
+    );
 }

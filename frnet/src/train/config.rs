@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::DatasetSpec;
+use super::{Budget, BudgetAt, DatasetSpec};
 use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
 use crate::loss::CeReduction;
@@ -172,6 +172,19 @@ pub struct EvalConfig {
     /// sensor's full scans, as the paper validates (it also trains on them).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_points: Option<usize>,
+    /// Where `max_points` cuts a validation scan, as `dataset.max_points_at` cuts a training
+    /// one: `input` (default) before test-time RangeInterpolation, `output` after it (the
+    /// interpolation then fills the sensor's holes, not the subsampling's, and created points
+    /// share the budget). Only the measured points among those kept are scored.
+    #[serde(skip_serializing_if = "BudgetAt::is_input")]
+    pub max_points_at: BudgetAt,
+}
+
+impl EvalConfig {
+    /// `max_points` and `max_points_at`.
+    pub fn budget(&self) -> Budget {
+        Budget { max_points: self.max_points, at: self.max_points_at }
+    }
 }
 
 /// The extension slot of a run file for crates above frnet: `semi` puts its `[semi]` table

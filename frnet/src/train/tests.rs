@@ -204,6 +204,11 @@ fn config_errors_name_the_key() {
     assert!(err("[eval]\nmax_points = 0\n").contains("eval.max_points"));
     let v = <TrainConfig>::from_toml(&format!("{base}[eval]\nmax_points = 20000\n"), "r").unwrap();
     assert_eq!(v.eval.max_points, Some(20_000));
+    assert_eq!(v.eval.budget().at, crate::train::BudgetAt::Input);
+    let v =
+        <TrainConfig>::from_toml(&format!("{base}[eval]\nmax_points = 9\nmax_points_at = \"output\"\n"), "r");
+    assert_eq!(v.unwrap().eval.budget().output(), Some(9));
+    assert!(err("[eval]\nmax_points_at = \"middle\"\n").contains("unknown variant `middle`"));
     let e = <TrainConfig>::from_toml(&base.replace("frnet-tiny", "resnet"), "run.toml").unwrap_err();
     assert_eq!(e.key_name(), Some("model.preset"), "{e}");
     assert!(e.to_string().starts_with("run.toml: model.preset: unknown preset 'resnet'"), "{e}");
