@@ -11,13 +11,10 @@ pub enum ConfigError {
     /// The text does not parse or type: toml's message, with the line where it has one.
     #[error("{0}")]
     Toml(String),
-    /// An error inside file (or document) `origin`.
-    #[error("{origin}: {source}")]
-    In {
-        origin: String,
-        #[source]
-        source: Box<ConfigError>,
-    },
+    /// An error inside file (or document) `origin`. The inner error is part of the message and
+    /// not a `source()`, so a chain printer (anyhow's `{:#}`) does not print it twice.
+    #[error("{origin}: {inner}")]
+    In { origin: String, inner: Box<ConfigError> },
 }
 
 impl ConfigError {
@@ -27,14 +24,14 @@ impl ConfigError {
 
     /// The same error inside `origin` (a file name).
     pub fn within(self, origin: impl Into<String>) -> Self {
-        Self::In { origin: origin.into(), source: Box::new(self) }
+        Self::In { origin: origin.into(), inner: Box::new(self) }
     }
 
     /// The key at fault, if the error names one.
     pub fn key_name(&self) -> Option<&str> {
         match self {
             Self::Key { key, .. } => Some(key),
-            Self::In { source, .. } => source.key_name(),
+            Self::In { inner, .. } => inner.key_name(),
             Self::Toml(_) => None,
         }
     }
@@ -49,6 +46,7 @@ mod tests {
         let e = ConfigError::key("loop.steps", "must be at least 1").within("run.toml");
         assert_eq!(e.to_string(), "run.toml: loop.steps: must be at least 1");
         assert_eq!(e.key_name(), Some("loop.steps"));
+        assert!(std::error::Error::source(&e).is_none(), "the message holds the inner error once");
         assert_eq!(ConfigError::Toml("line 3: bad".into()).key_name(), None);
     }
 }

@@ -148,3 +148,19 @@ fn a_cell_killed_mid_run_resumes_bit_identical() {
         .collect();
     assert_eq!(steps_logged, (1..=steps).collect::<Vec<_>>(), "each step is logged once");
 }
+
+/// A bad run file fails on one line that names the file, the line and the cause, once.
+#[test]
+fn a_bad_run_file_is_one_line_naming_file_line_and_cause() {
+    let dir = tempfile::tempdir().unwrap();
+    for (extra, cause) in [
+        ("[eval]\nmax_points_at = \"middle\"\n", "unknown variant `middle`"),
+        ("[eval]\nmax_points = 0\n", "eval.max_points: must be at least 1"),
+    ] {
+        let file = dir.path().join("run.toml");
+        std::fs::write(&file, run_file(2, extra)).unwrap();
+        let line = e2e::run_fails(&["train", s(&file), "--dry-run"]);
+        assert!(line.contains("run.toml") && line.contains(cause), "{line}");
+        assert_eq!(line.matches(cause).count(), 1, "the cause is printed once: {line}");
+    }
+}
