@@ -208,7 +208,7 @@ fn evaluate_scores_a_split_from_disk() {
 }
 
 #[test]
-fn evaluate_subsampled_scores_the_budgeted_points_only() {
+fn evaluate_subsampled_scores_the_budgeted_points_only_before_or_after_interpolation() {
     let tmp = tempfile::tempdir().unwrap();
     let set = two_scan_split(tmp.path());
     let ignore = KIND.label_map().ignore_index();
@@ -238,20 +238,8 @@ fn evaluate_subsampled_scores_the_budgeted_points_only() {
     let full = evaluate(&p, &set, |_| {}).unwrap();
     let big = evaluate_subsampled(&p, &set, at_input(scan(0).len().max(scan(1).len())), 7, |_| {}).unwrap();
     assert_eq!(big.points, full.points);
-}
 
-fn at_input(max: usize) -> Budget {
-    Budget { max_points: Some(max), at: BudgetAt::Input }
-}
-
-#[test]
-fn an_output_budget_cuts_after_test_time_interpolation() {
-    let tmp = tempfile::tempdir().unwrap();
-    let set = two_scan_split(tmp.path());
-    let ignore = KIND.label_map().ignore_index();
-    let (_, model) = build(&ModelConfig::frnet_tiny(KIND), 2);
-    let p = predictor(&model, false, true);
-    let max = scan(0).len() / 3;
+    // An output budget cuts after test-time interpolation.
     let output = Budget { max_points: Some(max), at: BudgetAt::Output };
     // The interpolated scan (measured points and created ones) is what the draw picks from;
     // the measured points among the kept ones are scored.
@@ -276,4 +264,8 @@ fn an_output_budget_cuts_after_test_time_interpolation() {
         evaluate_subsampled(&plain, &set, output, 7, |_| {}).unwrap().points,
         evaluate_subsampled(&plain, &set, at_input(max), 7, |_| {}).unwrap().points
     );
+}
+
+fn at_input(max: usize) -> Budget {
+    Budget { max_points: Some(max), at: BudgetAt::Input }
 }
