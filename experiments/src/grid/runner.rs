@@ -65,17 +65,26 @@ pub fn dry_run(plan: &Plan) -> String {
     for c in &plan.cells {
         let cfg = &c.cfg;
         let semi = cfg.semi();
-        let records: Vec<ResultRecord> = cfg
-            .seeds
-            .iter()
-            .filter_map(|&s| super::results::read_result(&result_path(out, &c.name, s)))
-            .collect();
+        let now = cell_json(c);
+        // `run` refuses a result made with another configuration; say so before it starts.
+        let (mut records, mut foreign) = (Vec::<ResultRecord>::new(), 0);
+        for &s in &cfg.seeds {
+            match finished(out, &c.name, s, &now) {
+                Ok(Some(r)) => records.push(r),
+                Ok(None) => {}
+                Err(_) => foreign += 1,
+            }
+        }
         let mut state = match records.len() {
             0 => "pending".to_string(),
             d if d == cfg.seeds.len() => "done".to_string(),
             d => format!("{d}/{} seeds done", cfg.seeds.len()),
         };
-        let now = cell_json(c);
+        if foreign > 0 {
+            state.push_str(&format!(
+                ", {foreign} made with another configuration (`run` refuses: use another --out)"
+            ));
+        }
         let stale = records.iter().filter(|r| !stale_evals(r, &now).is_empty()).count();
         if stale > 0 {
             state.push_str(&format!(", {stale} to score with a new or changed extra_eval"));

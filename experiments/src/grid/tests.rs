@@ -254,10 +254,13 @@ fn resumes_and_rejects_changed_configs() {
     // A presentation change is fine, a training change is an error naming the cell.
     assert!(run_grid(&plan_out(BASE, &["seeds=[0,1]", "title=new"], &out), &mut Fake::default(), None, true)
         .is_ok());
-    let e =
-        run_grid(&plan_out(BASE, &["seeds=[0,1]", "loop.steps=9"], &out), &mut Fake::default(), None, true)
-            .unwrap_err();
+    let changed = plan_out(BASE, &["seeds=[0,1]", "loop.steps=9"], &out);
+    let e = run_grid(&changed, &mut Fake::default(), None, true).unwrap_err();
     assert!(e.contains("cell mixer=none,fraction=0.01 seed 0") && e.contains("another --out"), "{e}");
+    // `--dry-run` says so too, instead of calling those results done.
+    let dry = dry_run(&changed);
+    assert!(dry.contains("[pending, 2 made with another configuration"), "{dry}");
+    assert!(!dry.contains("[done"), "{dry}");
 }
 
 #[test]
