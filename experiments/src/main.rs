@@ -53,7 +53,7 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Run an experiment grid from a TOML run file (cells × seeds, resumable; prints the table).
     Run(cmd::run::Args),
-    /// Rebuild a grid's summary table, CSV and plots from its results.jsonl.
+    /// Rebuild a grid's table, CSV and plots from its results folder; merge several folders of one grid.
     Report(cmd::report::Args),
 }
 

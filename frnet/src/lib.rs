@@ -13,6 +13,7 @@
 //!   BatchNorm, candle custom ops with their own backward passes, so a paper-size train step runs
 //!   at PyTorch's CPU speed; [`kernels::profile`] counts the time each takes; [`alloc`] is the
 //!   allocator setting the binaries use.
+//! - [`claim`]: exclusive claims on run folders, so several processes can share one grid.
 //!
 //! The shared point-cloud types and the frustum projection live in the framework-free
 //! [`mixing`] crate and are re-exported here.
@@ -21,6 +22,7 @@ pub mod alloc;
 pub mod batch;
 pub mod bench;
 pub mod checkpoint;
+pub mod claim;
 pub mod config_error;
 pub mod data;
 pub mod eval;

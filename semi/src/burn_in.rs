@@ -20,6 +20,9 @@ use frnet::train::Observer;
 
 use crate::{MixerKind, SemiConfig, SemiError, SemiRun, SemiRunConfig};
 
+/// A burn-in claim whose heartbeat is this old is taken over (see `frnet::claim`).
+const CLAIM_STALE: std::time::Duration = std::time::Duration::from_secs(120);
+
 /// What a burn-in's folder holds besides the run: its identity.
 pub const IDENTITY_FILE: &str = "burn_in.toml";
 
@@ -80,6 +83,16 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
         }
     }
     let done = |dir: &Path| dir.join(META_FILE).is_file() && read_meta(dir).is_ok_and(|m| m.step >= steps);
+    // Several grid workers may reach one burn-in: one trains it, the others wait for it.
+    let _claim = loop {
+        if done(&last) {
+            return Ok(last);
+        }
+        match frnet::claim::claim(&dir, CLAIM_STALE).map_err(|e| file(&dir, &e))? {
+            frnet::claim::Claimed::Mine(c) => break c,
+            frnet::claim::Claimed::Held(_) => std::thread::sleep(std::time::Duration::from_secs(2)),
+        }
+    };
     if done(&last) {
         return Ok(last);
     }

@@ -13,10 +13,10 @@ use serde::{Deserialize, Serialize};
 /// The metrics a table can show (fractions in result files, % in tables).
 pub const METRICS: [&str; 6] = ["miou", "miou_sk_api", "macc", "oacc", "miou_2d", "miou_nearest"];
 
-/// The keys a grid file has beyond a run file: these five typed here, and `grid`, `scales`,
+/// The keys a grid file has beyond a run file: these six typed here, and `grid`, `scales`,
 /// `variants`, which the resolver consumes.
-pub const GRID_KEYS: [&str; 8] =
-    ["title", "scale", "seeds", "extra_eval", "table", "grid", "scales", "variants"];
+pub const GRID_KEYS: [&str; 9] =
+    ["title", "scale", "seeds", "extra_eval", "table", "slurm", "grid", "scales", "variants"];
 
 fn default_scale() -> String {
     "cpu".into()
@@ -40,6 +40,8 @@ struct GridKeys {
     extra_eval: BTreeMap<String, EvalConfig>,
     #[serde(default)]
     table: TableSpec,
+    #[serde(default)]
+    slurm: SlurmSpec,
 }
 
 /// One cell's document, typed: the grid's keys and the cell's run file.
@@ -51,6 +53,8 @@ pub struct RunConfig {
     /// Named extra evaluations of the final model, each already merged over `[eval]`.
     pub extra_eval: BTreeMap<String, EvalConfig>,
     pub table: TableSpec,
+    /// The cell's resources as a cluster job (`run --slurm`).
+    pub slurm: SlurmSpec,
     /// What `experiments train` would read: the cell's run (its `loop.seed` is set per seed).
     pub run: SemiRunConfig,
 }
@@ -72,6 +76,7 @@ impl RunConfig {
             seeds: g.seeds,
             extra_eval: g.extra_eval,
             table: g.table,
+            slurm: g.slurm,
             run,
         })
     }
@@ -108,9 +113,28 @@ pub struct FileKeys {
     semi: Option<SemiConfig>,
     extra_eval: Option<BTreeMap<String, EvalConfig>>,
     table: Option<TableSpec>,
+    slurm: Option<SlurmSpec>,
     grid: Option<toml::Value>,
     scales: Option<toml::Value>,
     variants: Option<toml::Value>,
+}
+
+/// `[slurm]`: what one (cell, seed) task asks of a Slurm cluster (`experiments run --slurm`);
+/// the flags of the same names win. Unset keys are left to the cluster's defaults, except
+/// `time`, which defaults to twice the task's expected time.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlurmSpec {
+    pub partition: Option<String>,
+    /// sbatch's `--time`, e.g. `"2:00:00"` or `"1-00:00:00"`.
+    pub time: Option<String>,
+    /// CPUs per task; the task's threads follow it.
+    pub cpus: Option<u32>,
+    /// sbatch's `--mem`, e.g. `"16G"`.
+    pub mem: Option<String>,
+    pub gpus: Option<u32>,
+    /// More `#SBATCH` options, written as given (`"--qos=long"`, `"--account=lidar"`).
+    pub sbatch: Vec<String>,
 }
 
 /// `[table]`: how summary.md is shaped.

@@ -13,7 +13,7 @@
 //! - [`exec`]: the executor trait and the real one (mean teacher);
 //! - [`results`]: `result.json`, `results.jsonl`, resume;
 //! - [`summary`]: `summary.md`, `summary.csv`; [`plots`]: the PNG charts;
-//! - [`runner`]: the loop, the dry run and `report`.
+//! - [`runner`]: the loop, the dry run and `report`; [`slurm`]: job-array scripts.
 
 pub mod config;
 pub mod doc;
@@ -25,6 +25,7 @@ pub mod plan;
 pub mod plots;
 pub mod results;
 pub mod runner;
+pub mod slurm;
 pub mod summary;
 #[cfg(test)]
 mod tests;

@@ -62,6 +62,24 @@ impl Plan {
         self.axes.iter().map(|a| (dotted(&a.path), a.key.clone())).collect()
     }
 
+    /// Every (cell index, seed) in run order: cells in grid order, each cell's seeds in its
+    /// order. Task `k` of a cluster job array is the `k`-th.
+    pub fn tasks(&self) -> Vec<(usize, u64)> {
+        self.cells.iter().flat_map(|c| c.cfg.seeds.iter().map(move |&s| (c.index, s))).collect()
+    }
+
+    /// Task `k` of [`Plan::tasks`].
+    pub fn task(&self, k: usize) -> Result<(usize, u64), String> {
+        let tasks = self.tasks();
+        tasks.get(k).copied().ok_or_else(|| {
+            format!(
+                "--task {k}: no such task (the grid has {} cell × seed tasks, 0..{})",
+                tasks.len(),
+                tasks.len()
+            )
+        })
+    }
+
     /// A cell by name or 0-based index.
     pub fn find(&self, which: &str) -> Result<&Cell, String> {
         if let Some(c) = self.cells.iter().find(|c| c.name == which) {

@@ -205,11 +205,17 @@ pub fn read_result(path: &Path) -> Option<ResultRecord> {
 
 /// The keys of a config that only shape the presentation or the place of a run: changing them
 /// does not invalidate finished results.
-const PRESENTATION: [&str; 5] = ["title", "table", "output", "seeds", "scale"];
+const PRESENTATION: [&str; 6] = ["title", "table", "output", "seeds", "scale", "slurm"];
 
 /// The extra evaluations score the final checkpoint and leave training alone: a change there
 /// re-scores a finished result (see [`stale_evals`]) instead of invalidating it.
 const EVALUATION: &str = "extra_eval";
+
+/// What training a record's model depended on: its configuration without the presentation,
+/// the place and the extra evaluations (two folders of one grid agree on it cell by cell).
+pub fn training_config(config: &serde_json::Value) -> serde_json::Value {
+    comparable(config)
+}
 
 fn comparable(config: &serde_json::Value) -> serde_json::Value {
     let mut c = config.clone();

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use frnet::data::io::atomic_write;
 use indicatif::{MultiProgress, ProgressBar};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::config::TableSpec;
 use super::exec::{CellPlan, Executor, Progress};
@@ -126,20 +126,23 @@ pub fn dry_run(plan: &Plan) -> String {
     text
 }
 
-#[derive(Serialize)]
-struct GridFile<'a> {
-    title: &'a str,
-    output: &'a Path,
-    scale: &'a str,
-    cells: Vec<GridCell<'a>>,
+#[derive(Serialize, Deserialize)]
+struct GridFile {
+    title: String,
+    output: PathBuf,
+    scale: String,
+    /// The axes' full paths in grid order (each cell's `axes` table is sorted).
+    #[serde(default)]
+    axes: Vec<String>,
+    cells: Vec<GridCell>,
 }
 
-#[derive(Serialize)]
-struct GridCell<'a> {
+#[derive(Serialize, Deserialize)]
+struct GridCell {
     index: usize,
-    name: &'a str,
+    name: String,
     axes: toml::Table,
-    config: &'a toml::Table,
+    config: toml::Table,
 }
 
 fn write_grid_toml(plan: &Plan) -> Result<(), String> {
@@ -149,18 +152,70 @@ fn write_grid_toml(plan: &Plan) -> Result<(), String> {
         .iter()
         .map(|c| GridCell {
             index: c.index,
-            name: &c.name,
+            name: c.name.clone(),
             axes: c.axes.iter().cloned().collect(),
-            config: &c.doc,
+            config: c.doc.clone(),
         })
         .collect();
-    let file = GridFile { title: &first.title, output: first.output(), scale: &first.scale, cells };
+    let file = GridFile {
+        title: first.title.clone(),
+        output: first.output().clone(),
+        scale: first.scale.clone(),
+        axes: plan.cells[0].axes.iter().map(|(p, _)| p.clone()).collect(),
+        cells,
+    };
     let text = toml::to_string(&file).map_err(|e| format!("grid.toml: {e}"))?;
     atomic_write(&plan.output().join("grid.toml"), text.as_bytes()).map_err(|e| e.to_string())
 }
 
+/// The plan a results folder's `grid.toml` records: every cell's resolved document, typed
+/// again, with `output` set to `dir` (the folder may have been moved or copied).
+fn read_grid_toml(dir: &Path) -> Result<Plan, String> {
+    let path = dir.join("grid.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let file: GridFile =
+        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), one_line(&e)))?;
+    let mut cells = Vec::new();
+    for c in file.cells {
+        let mut doc = c.config;
+        doc.insert("output".into(), toml::Value::String(dir.to_string_lossy().into_owned()));
+        let cfg = super::config::RunConfig::from_doc(&doc)
+            .map_err(|e| format!("{}: cell {}: {}", path.display(), c.name, one_line(&e)))?;
+        let mut axes: Vec<(String, toml::Value)> = c.axes.into_iter().collect();
+        axes.sort_by_key(|(p, _)| file.axes.iter().position(|a| a == p).unwrap_or(usize::MAX));
+        cells.push(Cell { index: c.index, name: c.name, axes, doc, cfg });
+    }
+    if cells.is_empty() {
+        return Err(format!("{}: no cells", path.display()));
+    }
+    Ok(Plan { origin: path.display().to_string(), axes: Vec::new(), cells })
+}
+
+fn one_line(e: &dyn std::fmt::Display) -> String {
+    e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
 /// Rebuilds results.jsonl (grid order) and the summary from the finished results on disk.
 fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
+    // One writer at a time, so a worker that read the results before another's newest cannot
+    // write its older table over the newer one.
+    let lock_path = plan.output().join(".summary.lock");
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock_path)
+        .and_then(|f| f.lock().map(|()| f))
+        .map_err(|e| format!("locking {}: {e}", lock_path.display()))?;
+    let records = collect(plan)?;
+    let jsonl = write_jsonl(plan.output(), &records)?;
+    let done = summarise_plan(plan, &records, jsonl);
+    drop(lock);
+    done
+}
+
+/// The plan's finished records in grid order, as the current file shows them.
+fn collect(plan: &Plan) -> Result<Vec<ResultRecord>, String> {
     let out = plan.output();
     let mut records = Vec::new();
     for c in &plan.cells {
@@ -181,14 +236,22 @@ fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
             }
         }
     }
-    let jsonl = write_jsonl(out, &records)?;
+    Ok(records)
+}
+
+fn summarise_plan(
+    plan: &Plan,
+    records: &[ResultRecord],
+    jsonl: PathBuf,
+) -> Result<(String, Vec<PathBuf>), String> {
+    let out = plan.output();
     let first = &plan.cells[0].cfg;
     let steps: Vec<u64> = plan.cells.iter().map(|c| c.cfg.run.train.steps).collect();
     let summary = Summary {
         title: first.title.clone(),
         table: first.table.clone(),
         cells: plan.cells.iter().map(info).collect(),
-        records: &records,
+        records,
         note: note(&first.scale, &steps, &first.seeds, unix_now()),
     };
     let mut files = vec![jsonl];
@@ -196,16 +259,30 @@ fn refresh(plan: &Plan) -> Result<(String, Vec<PathBuf>), String> {
     Ok((summary.table_md()?, files))
 }
 
-/// Runs the grid (or the one cell `only`, by name or index) with `exec`.
+/// Which (cell, seed)s [`run_grid`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Select<'a> {
+    All,
+    /// One cell's seeds, by name or index (`--cell`).
+    Cell(&'a str),
+    /// One (cell, seed) of [`Plan::tasks`] (`--task`, a job array's task id).
+    Task(usize),
+}
+
+/// Runs the grid's selected (cell, seed)s with `exec`.
 pub fn run_grid(
     plan: &Plan,
     exec: &mut dyn Executor,
-    only: Option<&str>,
+    only: Select,
     quiet: bool,
 ) -> Result<RunOutcome, String> {
-    let selected: Vec<&Cell> = match only {
-        Some(which) => vec![plan.find(which)?],
-        None => plan.cells.iter().collect(),
+    let selected: Vec<(usize, u64)> = match only {
+        Select::All => plan.tasks(),
+        Select::Cell(which) => {
+            let c = plan.find(which)?;
+            c.cfg.seeds.iter().map(|&s| (c.index, s)).collect()
+        }
+        Select::Task(k) => vec![plan.task(k)?],
     };
     for c in &plan.cells {
         exec.validate(c).map_err(|e| format!("{}: cell {}: {e}", plan.origin, c.name))?;
@@ -217,11 +294,8 @@ pub fn run_grid(
             finished(&out, &c.name, s, &cell_json(c))?;
         }
     }
-    let out_ref = &out;
-    let dirs: Vec<(usize, u64, PathBuf)> = selected
-        .iter()
-        .flat_map(|c| c.cfg.seeds.iter().map(move |&s| (c.index, s, run_dir(out_ref, &c.name, s))))
-        .collect();
+    let dirs: Vec<(usize, u64, PathBuf)> =
+        selected.iter().map(|&(i, s)| (i, s, run_dir(&out, &plan.cells[i].name, s))).collect();
     let mut pending = Vec::new();
     let mut rescore = Vec::new();
     for (i, s, dir) in &dirs {
@@ -263,6 +337,15 @@ pub fn run_grid(
     // A finished run's new or changed `[extra_eval]`: scored from its final checkpoint.
     let mut rescored = 0;
     for (run, rec, names) in rescore {
+        // Another worker scoring it has it claimed; it will write the result.
+        let _claim = match frnet::claim::claim(run.dir, CLAIM_STALE) {
+            Ok(frnet::claim::Claimed::Mine(c)) => c,
+            Ok(frnet::claim::Claimed::Held(_)) => {
+                cells_bar.inc(1);
+                continue;
+            }
+            Err(e) => return Err(format!("claiming {}: {e}", run.dir.display())),
+        };
         cells_bar.set_message(format!("{} seed {}: scoring {}", run.cell.name, run.seed, names.join(", ")));
         let error_file = run.dir.join("error.txt");
         match exec.evaluate_extra(&run, &names) {
@@ -289,55 +372,173 @@ pub fn run_grid(
     if rescored > 0 {
         refresh(plan)?;
     }
-    let rescore_failures = failed.len();
-    for run in &pending {
-        cells_bar.set_message(format!("{} seed {}", run.cell.name, run.seed));
-        let start = Instant::now();
-        let error_file = run.dir.join("error.txt");
-        let result = match exec.run_cell(run, &prog) {
-            Ok(r) => r,
-            Err(error) => {
-                // Recorded beside the run, the others go on; a rerun tries the cell again.
-                let _ = std::fs::create_dir_all(run.dir);
-                atomic_write(&error_file, format!("{error}\n").as_bytes()).map_err(|e| e.to_string())?;
-                prog.println(format!("cell {} seed {} failed: {error}", run.cell.name, run.seed));
+    // Each run is claimed first (`frnet::claim`): another worker on this folder may hold it,
+    // or have finished it since the scan above. Held runs are waited for after the others and
+    // taken over if their worker dies.
+    let mut ran = 0;
+    let mut elsewhere = 0;
+    let mut queue: Vec<CellPlan> = pending;
+    let mut first_pass = true;
+    let started = std::time::SystemTime::now();
+    while !queue.is_empty() {
+        if !first_pass {
+            std::thread::sleep(CLAIM_POLL);
+        }
+        let mut held = Vec::new();
+        for run in queue {
+            let now = cell_json(run.cell);
+            if finished(&out, &run.cell.name, run.seed, &now)?.is_some() {
+                elsewhere += 1;
+                cells_bar.inc(1);
+                continue;
+            }
+            if !first_pass && failed_since(run.dir, started) {
+                // Failed in another worker while this one waited: its error.txt says why.
+                let error = std::fs::read_to_string(run.dir.join("error.txt")).unwrap_or_default();
+                let error = format!("failed in another worker: {}", error.trim());
                 failed.push(Failure { cell: run.cell.name.clone(), seed: run.seed, error });
                 cells_bar.inc(1);
                 continue;
             }
-        };
-        if error_file.exists() {
-            let _ = std::fs::remove_file(&error_file);
+            let claim = match frnet::claim::claim(run.dir, CLAIM_STALE) {
+                Ok(frnet::claim::Claimed::Mine(c)) => c,
+                Ok(frnet::claim::Claimed::Held(_)) => {
+                    held.push(run);
+                    continue;
+                }
+                Err(e) => return Err(format!("claiming {}: {e}", run.dir.display())),
+            };
+            if finished(&out, &run.cell.name, run.seed, &now)?.is_some() {
+                elsewhere += 1;
+                cells_bar.inc(1);
+                continue;
+            }
+            if train_one(plan, exec, &run, &prog, &cells_bar, &mut failed)? {
+                ran += 1;
+            }
+            drop(claim);
+            cells_bar.inc(1);
         }
-        let rec = ResultRecord {
-            cell: run.cell.name.clone(),
-            index: run.cell.index,
-            seed: run.seed,
-            axes: super::results::OrderedMap(info(run.cell).axes),
-            config: cell_json(run.cell),
-            metrics: result.metrics,
-            per_class: result.per_class,
-            extra: result.extra,
-            curve: result.curve,
-            steps: result.steps,
-            wall_s: start.elapsed().as_secs_f64(),
-            finished_at: unix_now(),
-        };
-        write_result(&run.dir.join("result.json"), &rec)?;
-        refresh(plan)?;
-        cells_bar.inc(1);
+        queue = held;
+        first_pass = false;
     }
     prog.bar.finish_and_clear();
     cells_bar.finish_and_clear();
     let (table, files) = refresh(plan)?;
-    let ran = pending.len() - (failed.len() - rescore_failures);
-    Ok(RunOutcome { ran, skipped, rescored, failed, table, files })
+    Ok(RunOutcome { ran, skipped: skipped + elsewhere, rescored, failed, table, files })
 }
 
-/// `experiments report DIR`: the summary again from `DIR/results.jsonl` alone.
+/// A run claim whose heartbeat is this old is taken over (a killed worker of another host; one
+/// of this host is noticed at once).
+const CLAIM_STALE: std::time::Duration = std::time::Duration::from_secs(120);
+/// How often a worker looks again at runs other workers hold.
+const CLAIM_POLL: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Whether `dir/error.txt` was written after `since`.
+fn failed_since(dir: &Path, since: std::time::SystemTime) -> bool {
+    std::fs::metadata(dir.join("error.txt")).and_then(|m| m.modified()).is_ok_and(|t| t >= since)
+}
+
+/// Trains one claimed run and writes its result (or its error.txt); `true` when it finished.
+fn train_one(
+    plan: &Plan,
+    exec: &mut dyn Executor,
+    run: &CellPlan,
+    prog: &Progress,
+    cells_bar: &ProgressBar,
+    failed: &mut Vec<Failure>,
+) -> Result<bool, String> {
+    cells_bar.set_message(format!("{} seed {}", run.cell.name, run.seed));
+    let start = Instant::now();
+    let error_file = run.dir.join("error.txt");
+    let result = match exec.run_cell(run, prog) {
+        Ok(r) => r,
+        Err(error) => {
+            // Recorded beside the run, the others go on; a rerun tries the cell again.
+            let _ = std::fs::create_dir_all(run.dir);
+            atomic_write(&error_file, format!("{error}\n").as_bytes()).map_err(|e| e.to_string())?;
+            prog.println(format!("cell {} seed {} failed: {error}", run.cell.name, run.seed));
+            failed.push(Failure { cell: run.cell.name.clone(), seed: run.seed, error });
+            return Ok(false);
+        }
+    };
+    if error_file.exists() {
+        let _ = std::fs::remove_file(&error_file);
+    }
+    let rec = ResultRecord {
+        cell: run.cell.name.clone(),
+        index: run.cell.index,
+        seed: run.seed,
+        axes: super::results::OrderedMap(info(run.cell).axes),
+        config: cell_json(run.cell),
+        metrics: result.metrics,
+        per_class: result.per_class,
+        extra: result.extra,
+        curve: result.curve,
+        steps: result.steps,
+        wall_s: start.elapsed().as_secs_f64(),
+        finished_at: unix_now(),
+    };
+    write_result(&run.dir.join("result.json"), &rec)?;
+    refresh(plan)?;
+    Ok(true)
+}
+
+/// `experiments report DIR`: the summary again from the folder alone. With `DIR/grid.toml`
+/// (every grid run writes it) it is rebuilt from each (cell, seed)'s `result.json`, as `run`
+/// rebuilds it, so the tasks of a job array, each of which rewrote results.jsonl as it ended,
+/// leave one whole table; without it, from `DIR/results.jsonl`.
 pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
+    if dir.join("grid.toml").is_file() && dir.join("cells").is_dir() {
+        return refresh(&read_grid_toml(dir)?);
+    }
     let records = super::results::read_jsonl(&dir.join("results.jsonl"))?;
-    let mut records = records;
+    summarise(dir, records)
+}
+
+/// `experiments report DIR... --out MERGED`: one table from the results of the same grid run in
+/// several folders (copied back from several machines). Each folder's finished (cell, seed)s are
+/// read as `report` reads them; a cell whose configuration differs between folders is refused,
+/// and a (cell, seed) finished in two folders is taken from the first.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf>), String> {
+    let mut records: Vec<ResultRecord> = Vec::new();
+    let mut origin: Vec<(String, serde_json::Value, PathBuf)> = Vec::new();
+    for dir in dirs {
+        let recs = if dir.join("grid.toml").is_file() && dir.join("cells").is_dir() {
+            collect(&read_grid_toml(dir)?)?
+        } else {
+            super::results::read_jsonl(&dir.join("results.jsonl"))?
+        };
+        for r in recs {
+            let key = super::results::training_config(&r.config);
+            match origin.iter().find(|(c, _, _)| *c == r.cell) {
+                Some((_, k, first)) if *k != key => return Err(format!(
+                    "cell {}: {} and {} hold it with different configurations; merge only runs of one grid",
+                    r.cell,
+                    first.display(),
+                    dir.display()
+                )),
+                Some(_) => {}
+                None => origin.push((r.cell.clone(), key, dir.clone())),
+            }
+            if !records.iter().any(|o| o.cell == r.cell && o.seed == r.seed) {
+                records.push(r);
+            }
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("creating {}: {e}", out.display()))?;
+    let mut files = vec![write_jsonl(out, &{
+        let mut r = records.clone();
+        r.sort_by_key(|r| (r.index, r.seed));
+        r
+    })?];
+    let (table, more) = summarise(out, records)?;
+    files.extend(more);
+    Ok((table, files))
+}
+
+/// The summary of `records` alone (cells and evaluations as the records give them).
+fn summarise(dir: &Path, mut records: Vec<ResultRecord>) -> Result<(String, Vec<PathBuf>), String> {
     records.sort_by_key(|r| (r.index, r.seed));
     let mut cells: Vec<CellInfo> = Vec::new();
     // Every cell lists every evaluation any record has, as the grid's file gives them to all.

@@ -5,7 +5,7 @@ use std::path::Path;
 use super::exec::{CellPlan, Executor, Progress};
 use super::plan::{resolve, Cell, Plan};
 use super::results::{read_jsonl, result_path, CellResult, Metrics, OrderedMap};
-use super::runner::{dry_run, report, run_grid};
+use super::runner::{dry_run, report, run_grid, Select};
 
 const BASE: &str = r#"title = "Test grid"
 output = "unused"
@@ -229,7 +229,7 @@ fn resumes_and_rejects_changed_configs() {
     let p = plan_out(BASE, &["seeds=[0,1]"], &out);
     assert_eq!(p.output(), out.as_path());
     let mut fake = Fake::default();
-    let r = run_grid(&p, &mut fake, None, true).unwrap();
+    let r = run_grid(&p, &mut fake, Select::All, true).unwrap();
     assert!(result_path(&out, "mixer=none,fraction=0.01", 1)
         .ends_with("cells/mixer=none,fraction=0.01/seed-1/result.json"));
     assert_eq!((r.ran, r.skipped, fake.ran.len()), (8, 0, 8));
@@ -239,23 +239,28 @@ fn resumes_and_rejects_changed_configs() {
     assert_eq!((lines[1].cell.as_str(), lines[1].seed), ("mixer=none,fraction=0.01", 1));
     assert_eq!(lines[3].axes.0[1], ("semi.fraction".to_string(), serde_json::json!(0.1)));
     let mut again = Fake::default();
-    let r = run_grid(&p, &mut again, None, true).unwrap();
+    let r = run_grid(&p, &mut again, Select::All, true).unwrap();
     assert_eq!((r.ran, r.skipped, again.ran.len()), (0, 8, 0));
     std::fs::remove_file(result_path(&out, "mixer=laser_mix,fraction=0.1", 1)).unwrap();
     let mut third = Fake::default();
-    run_grid(&p, &mut third, None, true).unwrap();
+    run_grid(&p, &mut third, Select::All, true).unwrap();
     assert_eq!(third.ran, [("mixer=laser_mix,fraction=0.1".to_string(), 1)]);
     // One cell by name or index.
     let mut one = Fake::default();
     let p2 = plan_out(BASE, &["seeds=[0,1,2]"], &out);
-    run_grid(&p2, &mut one, Some("1"), true).unwrap();
+    run_grid(&p2, &mut one, Select::Cell("1"), true).unwrap();
     assert_eq!(one.ran, [("mixer=none,fraction=0.1".to_string(), 2)]);
-    assert!(run_grid(&p2, &mut one, Some("nope"), true).unwrap_err().contains("no such cell"));
+    assert!(run_grid(&p2, &mut one, Select::Cell("nope"), true).unwrap_err().contains("no such cell"));
     // A presentation change is fine, a training change is an error naming the cell.
-    assert!(run_grid(&plan_out(BASE, &["seeds=[0,1]", "title=new"], &out), &mut Fake::default(), None, true)
-        .is_ok());
+    assert!(run_grid(
+        &plan_out(BASE, &["seeds=[0,1]", "title=new"], &out),
+        &mut Fake::default(),
+        Select::All,
+        true
+    )
+    .is_ok());
     let changed = plan_out(BASE, &["seeds=[0,1]", "loop.steps=9"], &out);
-    let e = run_grid(&changed, &mut Fake::default(), None, true).unwrap_err();
+    let e = run_grid(&changed, &mut Fake::default(), Select::All, true).unwrap_err();
     assert!(e.contains("cell mixer=none,fraction=0.01 seed 0") && e.contains("another --out"), "{e}");
     // `--dry-run` says so too, instead of calling those results done.
     let dry = dry_run(&changed);
@@ -271,9 +276,9 @@ fn summary_table_csv_and_report() {
     let mut fake = Fake::default();
     // Run three of the four cells.
     for i in ["0", "1", "2"] {
-        run_grid(&p, &mut fake, Some(i), true).unwrap();
+        run_grid(&p, &mut fake, Select::Cell(i), true).unwrap();
     }
-    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    let r = run_grid(&p, &mut Fake::default(), Select::Cell("0"), true).unwrap();
     // Cell 0: 30 % and 32 %: mean 31.0, sample std sqrt(2)·1 ≈ 1.4.
     let expected = "| mixer \\ fraction | 1% | 0.1 |\n|---|---|---|\n\
                     | Sup.-only | 31.0 ± 1.4 | 41.0 ± 1.4 |\n| LaserMix | 51.0 ± 1.4 | — |\n";
@@ -315,7 +320,7 @@ fn summary_table_csv_and_report() {
         ],
         &out,
     );
-    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    let r = run_grid(&p, &mut Fake::default(), Select::Cell("0"), true).unwrap();
     assert!(r.table.starts_with("| mixer / fraction \\ metric | mIoU | mIoU (SK-API) |"), "{}", r.table);
     assert!(r.table.contains("| Sup.-only, 1% | 31.0 ± 1.4 | 15.5 ± 0.7 |"), "{}", r.table);
     let out2 = dir.path().join("out2");
@@ -325,7 +330,7 @@ fn summary_table_csv_and_report() {
     let q = plan(BASE, &["eval.max_points=500", "eval.seed=4", "extra_eval.knn.seed=7"]).unwrap();
     let knn = q.cells[0].cfg.extra_eval["knn"];
     assert_eq!((knn.max_points, knn.seed), (Some(500), 7));
-    let r = run_grid(&p, &mut Fake::default(), Some("0"), true).unwrap();
+    let r = run_grid(&p, &mut Fake::default(), Select::Cell("0"), true).unwrap();
     assert!(
         r.table.starts_with("| mixer \\ fraction / eval | 1%, main | 1%, knn | 0.1, main |"),
         "{}",
@@ -488,7 +493,7 @@ fn a_failed_cell_is_recorded_and_the_others_run() {
     let out = dir.path().join("out");
     let p = plan_out(BASE, &[], &out);
     let mut exec = FailsOn(1, Fake::default());
-    let r = run_grid(&p, &mut exec, None, true).unwrap();
+    let r = run_grid(&p, &mut exec, Select::All, true).unwrap();
     assert_eq!(exec.1.ran.len(), 3, "the cells after the failure still ran");
     assert_eq!(r.failed.len(), 1);
     assert_eq!((r.failed[0].cell.as_str(), r.failed[0].seed), ("mixer=none,fraction=0.1", 0));
@@ -498,7 +503,7 @@ fn a_failed_cell_is_recorded_and_the_others_run() {
     assert_eq!(read_jsonl(&out.join("results.jsonl")).unwrap().len(), 3);
     // A rerun retries only the failed cell, and its error file goes once it succeeds.
     let mut fake = Fake::default();
-    let again = run_grid(&p, &mut fake, None, true).unwrap();
+    let again = run_grid(&p, &mut fake, Select::All, true).unwrap();
     assert_eq!((fake.ran.len(), again.failed.len()), (1, 0));
     assert!(!err.exists());
 }
@@ -536,7 +541,7 @@ fn paired_differences_against_the_first_row() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='first'"], &out);
-    let r = run_grid(&p, &mut Noisy::default(), None, true).unwrap();
+    let r = run_grid(&p, &mut Noisy::default(), Select::All, true).unwrap();
     // LaserMix 1 %: +3, +4, +1 over Sup.-only (mean 2.7, std 1.5: beyond its spread, 3/3 agree);
     // LaserMix 10 %: +1, −1, +2 (mean 0.7 within its std 1.5, 2/3 agree).
     let expected = "| mixer \\ fraction | 1% | 0.1 |\n|---|---|---|\n\
@@ -567,7 +572,7 @@ fn paired_differences_against_the_first_row() {
     assert!(seeds.contains("\"mixer=laser_mix,fraction=0.01\",laser_mix,0.01,1,36.0000,"), "{seeds}");
     // Against the previous row: with two rows it is the same comparison.
     let p = plan_out(BASE, &["seeds=[0,1,2]", "table.compare='previous'"], &dir.path().join("prev"));
-    let r = run_grid(&p, &mut Noisy::default(), None, true).unwrap();
+    let r = run_grid(&p, &mut Noisy::default(), Select::All, true).unwrap();
     assert_eq!(r.table, expected);
     // Comparing needs an axis to compare along.
     let e =
@@ -581,17 +586,17 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     let out = dir.path().join("out");
     let sets = ["seeds=[0,1,2]", "table.compare='first'"];
     let mut exec = Noisy::default();
-    run_grid(&plan_out(BASE, &sets, &out), &mut exec, None, true).unwrap();
+    run_grid(&plan_out(BASE, &sets, &out), &mut exec, Select::All, true).unwrap();
     assert_eq!((exec.ran, exec.scored), (12, 0));
     let dense = [&sets[..], &["extra_eval.dense.max_points=100", "table.cols=['fraction','eval']"]].concat();
     let p = plan_out(BASE, &dense, &out);
     assert!(dry_run(&p).contains("[done, 3 to score with a new or changed extra_eval]"), "{}", dry_run(&p));
     // `--cell` scores that cell's seeds only.
     let mut exec = Noisy::default();
-    let r = run_grid(&p, &mut exec, Some("1"), true).unwrap();
+    let r = run_grid(&p, &mut exec, Select::Cell("1"), true).unwrap();
     assert_eq!((exec.ran, exec.scored, r.rescored), (0, 3, 3));
     let mut exec = Noisy::default();
-    let r = run_grid(&p, &mut exec, None, true).unwrap();
+    let r = run_grid(&p, &mut exec, Select::All, true).unwrap();
     assert_eq!((exec.ran, exec.scored, r.ran, r.rescored, r.skipped), (0, 9, 0, 9, 12));
     let (reported, _) = report(&out).unwrap();
     assert_eq!(reported, r.table, "report shows the run's table");
@@ -611,11 +616,11 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     assert!(csv.lines().next().unwrap().contains(",paired_n,dense.paired_reference,"), "{csv}");
     // Scored once: a rerun has nothing to do; a changed setting scores again.
     let mut exec = Noisy::default();
-    run_grid(&p, &mut exec, None, true).unwrap();
+    run_grid(&p, &mut exec, Select::All, true).unwrap();
     assert_eq!((exec.ran, exec.scored), (0, 0));
     let changed = [&sets[..], &["extra_eval.dense.max_points=200"]].concat();
     let mut exec = Noisy::default();
-    run_grid(&plan_out(BASE, &changed, &out), &mut exec, None, true).unwrap();
+    run_grid(&plan_out(BASE, &changed, &out), &mut exec, Select::All, true).unwrap();
     assert_eq!((exec.ran, exec.scored), (0, 12));
     let rec = super::results::read_result(&result_path(&out, "mixer=none,fraction=0.01", 0)).unwrap();
     assert_eq!(rec.config["extra_eval"]["dense"]["max_points"], 200);
@@ -623,7 +628,7 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     // table and results.jsonl show only the evaluations the file names, as scored for it.
     let third = [&sets[..], &["extra_eval.third.tta=true", "table.cols=['fraction','eval']"]].concat();
     let p = plan_out(BASE, &third, &out);
-    let r = run_grid(&p, &mut FailsOn(0, Fake::default()), None, true).unwrap();
+    let r = run_grid(&p, &mut FailsOn(0, Fake::default()), Select::All, true).unwrap();
     assert_eq!((r.rescored, r.failed.len(), r.ran), (9, 3, 0));
     assert!(r.failed[0].error.contains("scoring extra_eval third: no checkpoint (test)"), "{:?}", r.failed);
     let err = out.join("cells/mixer=none,fraction=0.01/seed-0/error.txt");
@@ -636,7 +641,7 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     assert_eq!(lines.iter().filter(|l| l.extra.get("third").is_some()).count(), 9);
     assert_eq!(report(&out).unwrap().0, r.table);
     // Scored on the rerun, its error file gone.
-    let r = run_grid(&p, &mut Fake::default(), None, true).unwrap();
+    let r = run_grid(&p, &mut Fake::default(), Select::All, true).unwrap();
     assert_eq!((r.rescored, r.failed.len()), (3, 0));
     assert!(!err.exists());
 }

@@ -1,0 +1,229 @@
+//! Claims on run folders, so that several processes (on one machine, or on several that share
+//! a file system) can work through one grid and no run is trained twice at once.
+//!
+//! A claim is the file `DIR/.claim`, created exclusively (`create_new`), holding
+//! `host pid unix-seconds`. While it is held a thread touches its modification time every
+//! quarter of `stale_after` (the heartbeat); dropping the [`Claim`] removes it. A claim is
+//! stale when its heartbeat is older than `stale_after`, or at once when its holder is a
+//! process of this host that no longer exists (a worker killed with SIGKILL). A stale claim is
+//! taken over under a second, short-lived lock (`DIR/.claim.takeover`, a directory: `mkdir`
+//! is atomic on every file system, NFS included), so two processes that find the same stale
+//! claim cannot both take it. The clocks of hosts that share a folder are assumed to agree to
+//! well within `stale_after`.
+
+use std::fs;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, SystemTime};
+
+/// The claim file's name inside a run folder.
+pub const CLAIM_FILE: &str = ".claim";
+
+/// A held claim; dropping it stops the heartbeat and removes the file.
+#[derive(Debug)]
+pub struct Claim {
+    path: PathBuf,
+    stop: Option<mpsc::Sender<()>>,
+    beat: Option<JoinHandle<()>>,
+}
+
+/// What [`claim`] found.
+#[derive(Debug)]
+pub enum Claimed {
+    Mine(Claim),
+    /// Held by a live process: `host pid` as its file says.
+    Held(String),
+}
+
+/// This host's name (`/proc/sys/kernel/hostname`, else `$HOSTNAME`, else `localhost`).
+pub fn hostname() -> String {
+    fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty() && !h.contains(char::is_whitespace))
+        .unwrap_or_else(|| "localhost".into())
+}
+
+fn unix(t: SystemTime) -> u64 {
+    t.duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs())
+}
+
+/// Claims `dir` (created if missing) for this process.
+pub fn claim(dir: &Path, stale_after: Duration) -> io::Result<Claimed> {
+    fs::create_dir_all(dir)?;
+    let path = dir.join(CLAIM_FILE);
+    if let Some(c) = create(&path, stale_after)? {
+        return Ok(Claimed::Mine(c));
+    }
+    match holder(&path, stale_after)? {
+        Some(who) => Ok(Claimed::Held(who)),
+        None => take_over(dir, &path, stale_after),
+    }
+}
+
+/// The claim if `path` did not exist.
+fn create(path: &Path, stale_after: Duration) -> io::Result<Option<Claim>> {
+    let mut f = match fs::OpenOptions::new().write(true).create_new(true).open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => return Ok(None),
+        Err(e) => return Err(e),
+    };
+    writeln!(f, "{} {} {}", hostname(), std::process::id(), unix(SystemTime::now()))?;
+    f.sync_all()?;
+    Ok(Some(Claim::start(path.to_path_buf(), stale_after)))
+}
+
+/// `Some("host pid")` while the claim at `path` is live, `None` when it is stale or gone.
+fn holder(path: &Path, stale_after: Duration) -> io::Result<Option<String>> {
+    let (text, modified) = match (fs::read_to_string(path), fs::metadata(path).and_then(|m| m.modified())) {
+        (Ok(t), Ok(m)) => (t, m),
+        _ => return Ok(None),
+    };
+    let mut parts = text.split_whitespace();
+    let (host, pid) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+    let who = format!("{host} {pid}");
+    let age = SystemTime::now().duration_since(modified).unwrap_or_default();
+    if age > stale_after {
+        return Ok(None);
+    }
+    // A process of this host that is gone, or a zombie its parent has not reaped yet, holds
+    // nothing (Linux: /proc/PID/stat, state after the command's closing parenthesis).
+    if host == hostname() && Path::new("/proc/self/stat").exists() {
+        let stat = fs::read_to_string(Path::new("/proc").join(pid).join("stat")).unwrap_or_default();
+        let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
+        if matches!(state, None | Some("Z") | Some("X")) {
+            return Ok(None);
+        }
+    }
+    Ok(Some(who))
+}
+
+fn take_over(dir: &Path, path: &Path, stale_after: Duration) -> io::Result<Claimed> {
+    let lock = dir.join(".claim.takeover");
+    if let Err(e) = fs::create_dir(&lock) {
+        if e.kind() != io::ErrorKind::AlreadyExists {
+            return Err(e);
+        }
+        // Another process is taking it over, or died doing so long ago.
+        let old = fs::metadata(&lock).and_then(|m| m.modified()).ok();
+        if old.is_some_and(|t| SystemTime::now().duration_since(t).unwrap_or_default() > stale_after) {
+            let _ = fs::remove_dir(&lock);
+        }
+        return Ok(Claimed::Held("(being taken over)".into()));
+    }
+    let result = (|| {
+        // Checked again under the lock: the holder may have come back, or another taker won.
+        if let Some(who) = holder(path, stale_after)? {
+            return Ok(Claimed::Held(who));
+        }
+        match fs::remove_file(path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e),
+        }
+        Ok(match create(path, stale_after)? {
+            Some(c) => Claimed::Mine(c),
+            None => Claimed::Held("(claimed meanwhile)".into()),
+        })
+    })();
+    let _ = fs::remove_dir(&lock);
+    result
+}
+
+impl Claim {
+    fn start(path: PathBuf, stale_after: Duration) -> Self {
+        let (tx, rx) = mpsc::channel::<()>();
+        let every = (stale_after / 4).max(Duration::from_millis(10));
+        let file = path.clone();
+        let beat = std::thread::spawn(move || {
+            while let Err(mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(every) {
+                if let Ok(f) = fs::OpenOptions::new().append(true).open(&file) {
+                    let _ = f.set_modified(SystemTime::now());
+                }
+            }
+        });
+        Self { path, stop: Some(tx), beat: Some(beat) }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for Claim {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(b) = self.beat.take() {
+            let _ = b.join();
+        }
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const STALE: Duration = Duration::from_millis(400);
+
+    #[test]
+    fn one_holder_at_a_time_and_released_on_drop() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("cell/seed-0");
+        let Claimed::Mine(c) = claim(&run, STALE).unwrap() else { panic!("first claim") };
+        let text = fs::read_to_string(c.path()).unwrap();
+        assert!(text.starts_with(&format!("{} {} ", hostname(), std::process::id())), "{text}");
+        // The heartbeat keeps it live past `stale_after`.
+        std::thread::sleep(STALE * 2);
+        match claim(&run, STALE).unwrap() {
+            Claimed::Held(who) => assert_eq!(who, format!("{} {}", hostname(), std::process::id())),
+            Claimed::Mine(_) => panic!("claimed twice"),
+        }
+        drop(c);
+        assert!(!run.join(CLAIM_FILE).exists());
+        assert!(matches!(claim(&run, STALE).unwrap(), Claimed::Mine(_)));
+    }
+
+    #[test]
+    fn a_dead_or_silent_holder_is_taken_over() {
+        let dir = tempfile::tempdir().unwrap();
+        // A process of this host that does not exist: taken over at once.
+        let path = dir.path().join(CLAIM_FILE);
+        fs::write(&path, format!("{} 4194999999 0\n", hostname())).unwrap();
+        let Claimed::Mine(c) = claim(dir.path(), Duration::from_secs(3600)).unwrap() else {
+            panic!("dead pid")
+        };
+        drop(c);
+        // Another host's claim whose heartbeat stopped: taken over once it is stale.
+        fs::write(&path, "elsewhere 1 0\n").unwrap();
+        assert!(matches!(claim(dir.path(), STALE).unwrap(), Claimed::Held(w) if w == "elsewhere 1"));
+        std::thread::sleep(STALE + Duration::from_millis(100));
+        assert!(matches!(claim(dir.path(), STALE).unwrap(), Claimed::Mine(_)));
+    }
+
+    #[test]
+    fn racing_takers_of_one_stale_claim_get_it_once() {
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join(CLAIM_FILE), format!("{} 4194999999 0\n", hostname())).unwrap();
+        let wins: Vec<bool> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..8)
+                .map(|_| {
+                    s.spawn(|| match claim(dir.path(), Duration::from_secs(3600)).unwrap() {
+                        // Held long enough for every other taker to look.
+                        Claimed::Mine(c) => {
+                            std::thread::sleep(Duration::from_millis(300));
+                            drop(c);
+                            true
+                        }
+                        Claimed::Held(_) => false,
+                    })
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(wins.iter().filter(|&&w| w).count(), 1, "{wins:?}");
+    }
+}
