@@ -173,8 +173,20 @@ fn write_grid_toml(plan: &Plan) -> Result<(), String> {
 fn read_grid_toml(dir: &Path) -> Result<Plan, String> {
     let path = dir.join("grid.toml");
     let text = std::fs::read_to_string(&path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-    let file: GridFile =
+    let mut file: GridFile =
         toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), one_line(&e)))?;
+    if file.axes.is_empty() {
+        // Written before grid.toml kept the order: a finished record has it.
+        let seeds =
+            |c: &GridCell| c.config.get("seeds").and_then(|v| v.as_array()).cloned().unwrap_or_default();
+        file.axes = file
+            .cells
+            .iter()
+            .flat_map(|c| seeds(c).into_iter().filter_map(|s| s.as_integer()).map(move |s| (c, s as u64)))
+            .find_map(|(c, s)| super::results::read_result(&result_path(dir, &c.name, s)))
+            .map(|r| r.axes.0.into_iter().map(|(k, _)| k).collect())
+            .unwrap_or_default();
+    }
     let mut cells = Vec::new();
     for c in file.cells {
         let mut doc = c.config;
@@ -489,11 +501,16 @@ fn train_one(
 /// rebuilds it, so the tasks of a job array, each of which rewrote results.jsonl as it ended,
 /// leave one whole table; without it, from `DIR/results.jsonl`.
 pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
+    let jsonl = dir.join("results.jsonl");
     if dir.join("grid.toml").is_file() && dir.join("cells").is_dir() {
-        return refresh(&read_grid_toml(dir)?);
+        match read_grid_toml(dir) {
+            Ok(plan) => return refresh(&plan),
+            // A grid.toml an older version wrote with keys this one no longer reads.
+            Err(_) if jsonl.is_file() => {}
+            Err(e) => return Err(e),
+        }
     }
-    let records = super::results::read_jsonl(&dir.join("results.jsonl"))?;
-    summarise(dir, records)
+    summarise(dir, super::results::read_jsonl(&jsonl)?)
 }
 
 /// `experiments report DIR... --out MERGED`: one table from the results of the same grid run in
@@ -512,12 +529,14 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf>), Str
         for r in recs {
             let key = super::results::training_config(&r.config);
             match origin.iter().find(|(c, _, _)| *c == r.cell) {
-                Some((_, k, first)) if *k != key => return Err(format!(
+                Some((_, k, first)) if *k != key => {
+                    return Err(format!(
                     "cell {}: {} and {} hold it with different configurations; merge only runs of one grid",
                     r.cell,
                     first.display(),
                     dir.display()
-                )),
+                ))
+                }
                 Some(_) => {}
                 None => origin.push((r.cell.clone(), key, dir.clone())),
             }
