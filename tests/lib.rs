@@ -7,6 +7,19 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The `[dataset]` and `[model]` of the tests' tiny supervised runs: frnet-tiny on 2 × 3
+/// synthetic kitti64 scans (cached under the working folder) at 2,000 points, one validation
+/// scan.
+pub const TINY_RUN: &str = r#"[dataset]
+synthetic = "kitti64"
+sequences = 2
+scans_per_sequence = 3
+max_val_scans = 1
+max_points = 2000
+[model]
+preset = "frnet-tiny"
+"#;
+
 /// Path of the `experiments` binary of the current build profile.
 pub fn experiments_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");

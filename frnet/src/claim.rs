@@ -1,11 +1,13 @@
 //! Claims on run folders, so that several processes (on one machine, or on several that share
 //! a file system) can work through one grid and no run is trained twice at once.
 //!
-//! A claim is the file `DIR/.claim`, created exclusively (`create_new`), holding
-//! `host pid unix-seconds`. While it is held a thread touches its modification time every
-//! quarter of `stale_after` (the heartbeat); dropping the [`Claim`] removes it. A claim is
-//! stale when its heartbeat is older than `stale_after`, or at once when its holder is a
-//! process of this host that no longer exists (a worker killed with SIGKILL). A stale claim is
+//! A claim is the file `DIR/.claim`, created exclusively (`create_new`) and written in one
+//! `write`, holding `host pid unix-nanos boot-id pid-namespace`. While it is held a thread
+//! touches its modification time every quarter of `stale_after` (the heartbeat); dropping the
+//! [`Claim`] removes it if it is still this claim's text. A holder in this kernel and pid
+//! namespace (same host, boot id and namespace) is live exactly while its process exists, so a
+//! worker killed with SIGKILL is noticed at once and a live one stopped for a while keeps its
+//! claim; any other holder is stale when its heartbeat is older than `stale_after`. A stale claim is
 //! taken over under a second, short-lived lock (`DIR/.claim.takeover`, a directory: `mkdir`
 //! is atomic on every file system, NFS included), so two processes that find the same stale
 //! claim cannot both take it. The clocks of hosts that share a folder are assumed to agree to
@@ -25,6 +27,7 @@ pub const CLAIM_FILE: &str = ".claim";
 #[derive(Debug)]
 pub struct Claim {
     path: PathBuf,
+    text: String,
     stop: Option<mpsc::Sender<()>>,
     beat: Option<JoinHandle<()>>,
 }
@@ -47,10 +50,6 @@ pub fn hostname() -> String {
         .unwrap_or_else(|| "localhost".into())
 }
 
-fn unix(t: SystemTime) -> u64 {
-    t.duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs())
-}
-
 /// Claims `dir` (created if missing) for this process.
 pub fn claim(dir: &Path, stale_after: Duration) -> io::Result<Claimed> {
     fs::create_dir_all(dir)?;
@@ -71,9 +70,21 @@ fn create(path: &Path, stale_after: Duration) -> io::Result<Option<Claim>> {
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => return Ok(None),
         Err(e) => return Err(e),
     };
-    writeln!(f, "{} {} {}", hostname(), std::process::id(), unix(SystemTime::now()))?;
+    let nanos = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let (boot, ns) = namespace();
+    let text = format!("{} {} {nanos} {boot} {ns}\n", hostname(), std::process::id());
+    // One write: a reader never sees half a line.
+    f.write_all(text.as_bytes())?;
     f.sync_all()?;
-    Ok(Some(Claim::start(path.to_path_buf(), stale_after)))
+    Ok(Some(Claim::start(path.to_path_buf(), text, stale_after)))
+}
+
+/// This kernel's boot id and this process's pid namespace (`-` where /proc lacks them): pids are
+/// comparable only between processes that share both.
+fn namespace() -> (String, String) {
+    let boot = fs::read_to_string("/proc/sys/kernel/random/boot_id").map(|b| b.trim().to_string());
+    let ns = fs::read_link("/proc/self/ns/pid").map(|l| l.to_string_lossy().replace(' ', "_"));
+    (boot.unwrap_or_else(|_| "-".into()), ns.unwrap_or_else(|_| "-".into()))
 }
 
 /// `Some("host pid")` while the claim at `path` is live, `None` when it is stale or gone.
@@ -82,23 +93,23 @@ fn holder(path: &Path, stale_after: Duration) -> io::Result<Option<String>> {
         (Ok(t), Ok(m)) => (t, m),
         _ => return Ok(None),
     };
-    let mut parts = text.split_whitespace();
-    let (host, pid) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
-    let who = format!("{host} {pid}");
-    let age = SystemTime::now().duration_since(modified).unwrap_or_default();
-    if age > stale_after {
-        return Ok(None);
-    }
-    // A process of this host that is gone, or a zombie its parent has not reaped yet, holds
-    // nothing (Linux: /proc/PID/stat, state after the command's closing parenthesis).
-    if host == hostname() && Path::new("/proc/self/stat").exists() {
-        let stat = fs::read_to_string(Path::new("/proc").join(pid).join("stat")).unwrap_or_default();
+    let f: Vec<&str> = text.split_whitespace().collect();
+    let field = |i: usize| f.get(i).copied().unwrap_or("");
+    let who = format!("{} {}", field(0), field(1));
+    // A holder in this kernel and pid namespace: live exactly while its process is (a zombie
+    // its parent has not reaped yet is gone). Linux: /proc/PID/stat, the state after the
+    // command's closing parenthesis.
+    let (boot, ns) = namespace();
+    let pid = field(1).parse::<u32>().ok();
+    if let Some(pid) =
+        pid.filter(|_| field(0) == hostname() && field(3) == boot && field(4) == ns && boot != "-")
+    {
+        let stat = fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
         let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
-        if matches!(state, None | Some("Z") | Some("X")) {
-            return Ok(None);
-        }
+        return Ok(if matches!(state, None | Some("Z") | Some("X")) { None } else { Some(who) });
     }
-    Ok(Some(who))
+    let age = SystemTime::now().duration_since(modified).unwrap_or_default();
+    Ok(if age > stale_after { None } else { Some(who) })
 }
 
 fn take_over(dir: &Path, path: &Path, stale_after: Duration) -> io::Result<Claimed> {
@@ -134,18 +145,28 @@ fn take_over(dir: &Path, path: &Path, stale_after: Duration) -> io::Result<Claim
 }
 
 impl Claim {
-    fn start(path: PathBuf, stale_after: Duration) -> Self {
+    fn start(path: PathBuf, text: String, stale_after: Duration) -> Self {
         let (tx, rx) = mpsc::channel::<()>();
         let every = (stale_after / 4).max(Duration::from_millis(10));
-        let file = path.clone();
+        let (file, mine) = (path.clone(), text.clone());
         let beat = std::thread::spawn(move || {
             while let Err(mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(every) {
+                // A claim taken over (this process was silent past `stale_after`) is not
+                // touched again.
+                if fs::read_to_string(&file).ok().as_deref() != Some(mine.as_str()) {
+                    break;
+                }
                 if let Ok(f) = fs::OpenOptions::new().append(true).open(&file) {
                     let _ = f.set_modified(SystemTime::now());
                 }
             }
         });
-        Self { path, stop: Some(tx), beat: Some(beat) }
+        Self { path, text, stop: Some(tx), beat: Some(beat) }
+    }
+
+    /// Whether the claim file is still this claim's (not taken over).
+    pub fn is_held(&self) -> bool {
+        fs::read_to_string(&self.path).ok().as_deref() == Some(self.text.as_str())
     }
 
     pub fn path(&self) -> &Path {
@@ -159,7 +180,10 @@ impl Drop for Claim {
         if let Some(b) = self.beat.take() {
             let _ = b.join();
         }
-        let _ = fs::remove_file(&self.path);
+        // Only our own: a claim taken over belongs to its new holder.
+        if self.is_held() {
+            let _ = fs::remove_file(&self.path);
+        }
     }
 }
 
@@ -168,6 +192,30 @@ mod tests {
     use super::*;
 
     const STALE: Duration = Duration::from_millis(400);
+
+    /// A claim line of process `pid` of this host, kernel and pid namespace.
+    fn same_kernel(pid: u32) -> String {
+        let (boot, ns) = namespace();
+        format!("{} {pid} 0 {boot} {ns}\n", hostname())
+    }
+
+    #[test]
+    fn a_live_holder_of_this_kernel_keeps_its_claim_however_old_and_a_stolen_one_is_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(CLAIM_FILE);
+        // This process, with a heartbeat long stopped: live, since the process exists.
+        fs::write(&path, same_kernel(std::process::id())).unwrap();
+        let old = SystemTime::now() - Duration::from_secs(3600);
+        fs::OpenOptions::new().append(true).open(&path).unwrap().set_modified(old).unwrap();
+        assert!(matches!(claim(dir.path(), STALE).unwrap(), Claimed::Held(_)));
+        fs::remove_file(&path).unwrap();
+        // A claim taken over while its holder was silent: the old holder's drop leaves it.
+        let Claimed::Mine(c) = claim(dir.path(), STALE).unwrap() else { panic!("claim") };
+        fs::write(&path, "elsewhere 1 0 - -\n").unwrap();
+        assert!(!c.is_held());
+        drop(c);
+        assert_eq!(fs::read_to_string(&path).unwrap(), "elsewhere 1 0 - -\n");
+    }
 
     #[test]
     fn one_holder_at_a_time_and_released_on_drop() {
@@ -192,7 +240,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         // A process of this host that does not exist: taken over at once.
         let path = dir.path().join(CLAIM_FILE);
-        fs::write(&path, format!("{} 4194999999 0\n", hostname())).unwrap();
+        fs::write(&path, same_kernel(4194999999)).unwrap();
         let Claimed::Mine(c) = claim(dir.path(), Duration::from_secs(3600)).unwrap() else {
             panic!("dead pid")
         };
@@ -207,7 +255,7 @@ mod tests {
     #[test]
     fn racing_takers_of_one_stale_claim_get_it_once() {
         let dir = tempfile::tempdir().unwrap();
-        fs::write(dir.path().join(CLAIM_FILE), format!("{} 4194999999 0\n", hostname())).unwrap();
+        fs::write(dir.path().join(CLAIM_FILE), same_kernel(4194999999)).unwrap();
         let wins: Vec<bool> = std::thread::scope(|s| {
             let hs: Vec<_> = (0..8)
                 .map(|_| {

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use e2e::{experiments_bin, s, text};
+use e2e::{experiments_bin, s, text, TINY_RUN};
 
 /// 2 cells × 2 seeds of a supervised tiny model on a tiny synthetic set, checkpointing every
 /// step so a killed cell has something to resume from.
@@ -14,15 +14,7 @@ fn grid(steps: u64) -> String {
         r#"title = "cluster test"
 output = "unused"
 seeds = [0, 1]
-[dataset]
-synthetic = "kitti64"
-sequences = 2
-scans_per_sequence = 3
-max_val_scans = 1
-max_points = 2000
-[model]
-preset = "frnet-tiny"
-[loop]
+{TINY_RUN}[loop]
 steps = {steps}
 batch_size = 1
 val_every = 0
@@ -154,7 +146,7 @@ fn workers_share_a_grid_and_a_killed_worker_s_cell_resumes_elsewhere() {
     let steps = 12;
     std::fs::write(dir.path().join("grid.toml"), grid(steps)).unwrap();
     let (single, shared) = (dir.path().join("single"), dir.path().join("shared"));
-    experiments(dir.path(), &["run", "grid.toml", "--out", s(&single)]);
+    // The workers start on an empty data cache: one writes the synthetic set, the others wait.
     let start = |_: usize| {
         Command::new(experiments_bin())
             .args(["run", "grid.toml", "--out", s(&shared), "--quiet"])
@@ -199,6 +191,7 @@ fn workers_share_a_grid_and_a_killed_worker_s_cell_resumes_elsewhere() {
         let o = w.wait_with_output().unwrap();
         assert!(o.status.success(), "a worker failed: {}", text(&o).1);
     }
+    experiments(dir.path(), &["run", "grid.toml", "--out", s(&single)]);
     let all = runs(&shared);
     assert_eq!(all.len(), 4);
     for r in &all {

@@ -6,21 +6,13 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use e2e::{experiments_bin, s, text};
+use e2e::{experiments_bin, s, text, TINY_RUN};
 
 /// A supervised run on a tiny synthetic dataset (cached under the working folder).
 fn run_file(steps: u64, extra: &str) -> String {
     format!(
         r#"output = "unused"
-[dataset]
-synthetic = "kitti64"
-sequences = 2
-scans_per_sequence = 3
-max_val_scans = 1
-max_points = 2000
-[model]
-preset = "frnet-tiny"
-[loop]
+{TINY_RUN}[loop]
 steps = {steps}
 batch_size = 1
 val_every = 2

@@ -174,19 +174,29 @@ fn workers(plan: &Plan, n: usize, quiet: bool) -> Result<()> {
         let status = child.wait().with_context(|| format!("waiting for worker {k}"))?;
         if !status.success() {
             eprintln!("worker {k} ended with {status} (its log: {})", log.display());
-            bad.push(k);
+            bad.push(status.code());
         }
     }
-    let (table, files) = crate::grid::runner::report(out).map_err(|e| anyhow!(e))?;
-    print!("{table}");
-    for f in &files {
-        eprintln!("wrote {}", f.display());
+    // The table of what finished, even when some workers failed.
+    match crate::grid::runner::report(out) {
+        Ok((table, files)) => {
+            print!("{table}");
+            for f in &files {
+                eprintln!("wrote {}", f.display());
+            }
+        }
+        Err(e) if !bad.is_empty() => eprintln!("no table: {e}"),
+        Err(e) => bail!(e),
     }
     if bad.is_empty() {
-        Ok(())
-    } else {
-        bail!("{} of {n} workers failed (see their logs); a rerun resumes what they left", bad.len())
+        return Ok(());
     }
+    // Workers that only had failed cells (exit 1) make this exit 1 too, as one process would.
+    let failed_runs = dirs.iter().filter(|d| d.join("error.txt").is_file()).count();
+    if bad.iter().all(|&c| c == Some(1)) && failed_runs > 0 {
+        return Err(CellsFailed(failed_runs).into());
+    }
+    bail!("{} of {n} workers failed (see their logs); a rerun resumes what they left", bad.len())
 }
 
 fn absolute(path: &Path) -> Result<PathBuf> {

@@ -92,6 +92,19 @@ pub fn generate_synthetic<'a>(
     for run in runs {
         if let Some(s) = run.dataset.synth().map_err(|e| e.to_string())? {
             if !done.contains(&s.dir) {
+                // Workers and array tasks of one grid may reach the same dataset at once: one
+                // writes it, the others wait and then find it up to date.
+                let name = s.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let lock = s.dir.with_file_name(format!(".{name}.writing"));
+                let _claim = loop {
+                    match frnet::claim::claim(&lock, std::time::Duration::from_secs(120)) {
+                        Ok(frnet::claim::Claimed::Mine(c)) => break c,
+                        Ok(frnet::claim::Claimed::Held(_)) => {
+                            std::thread::sleep(std::time::Duration::from_secs(1))
+                        }
+                        Err(e) => return Err(format!("claiming {}: {e}", lock.display())),
+                    }
+                };
                 crate::cmd::synth::generate(&s.cfg, &s.dir, false, quiet).map_err(|e| format!("{e:#}"))?;
                 done.push(s.dir);
             }

@@ -139,8 +139,10 @@ struct GridFile {
 
 #[derive(Serialize, Deserialize)]
 struct GridCell {
+    #[serde(default)]
     index: usize,
     name: String,
+    #[serde(default)]
     axes: toml::Table,
     config: toml::Table,
 }
@@ -358,6 +360,14 @@ pub fn run_grid(
             }
             Err(e) => return Err(format!("claiming {}: {e}", run.dir.display())),
         };
+        // Another worker may have scored it between the scan and the claim.
+        let now = cell_json(run.cell);
+        let Some(rec) = finished(&out, &run.cell.name, run.seed, &now)?.or(Some(rec)) else { continue };
+        let names = stale_evals(&rec, &now).into_iter().filter(|n| names.contains(n)).collect::<Vec<_>>();
+        if names.is_empty() {
+            cells_bar.inc(1);
+            continue;
+        }
         cells_bar.set_message(format!("{} seed {}: scoring {}", run.cell.name, run.seed, names.join(", ")));
         let error_file = run.dir.join("error.txt");
         match exec.evaluate_extra(&run, &names) {
@@ -404,7 +414,7 @@ pub fn run_grid(
                 cells_bar.inc(1);
                 continue;
             }
-            if !first_pass && failed_since(run.dir, started) {
+            if failed_since(run.dir, started) {
                 // Failed in another worker while this one waited: its error.txt says why.
                 let error = std::fs::read_to_string(run.dir.join("error.txt")).unwrap_or_default();
                 let error = format!("failed in another worker: {}", error.trim());
@@ -414,7 +424,13 @@ pub fn run_grid(
             }
             let claim = match frnet::claim::claim(run.dir, CLAIM_STALE) {
                 Ok(frnet::claim::Claimed::Mine(c)) => c,
-                Ok(frnet::claim::Claimed::Held(_)) => {
+                Ok(frnet::claim::Claimed::Held(who)) => {
+                    if first_pass {
+                        prog.println(format!(
+                            "cell {} seed {}: held by {who}; waiting for it after the others",
+                            run.cell.name, run.seed
+                        ));
+                    }
                     held.push(run);
                     continue;
                 }
@@ -518,13 +534,26 @@ pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
 /// read as `report` reads them; a cell whose configuration differs between folders is refused,
 /// and a (cell, seed) finished in two folders is taken from the first.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf>), String> {
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if let Some(d) = dirs.iter().find(|d| same(d, out)) {
+        return Err(format!(
+            "report --out {}: is one of the folders merged; merge into a new folder",
+            d.display()
+        ));
+    }
     let mut records: Vec<ResultRecord> = Vec::new();
     let mut origin: Vec<(String, serde_json::Value, PathBuf)> = Vec::new();
     for dir in dirs {
-        let recs = if dir.join("grid.toml").is_file() && dir.join("cells").is_dir() {
-            collect(&read_grid_toml(dir)?)?
-        } else {
-            super::results::read_jsonl(&dir.join("results.jsonl"))?
+        let jsonl = dir.join("results.jsonl");
+        let plan =
+            (dir.join("grid.toml").is_file() && dir.join("cells").is_dir()).then(|| read_grid_toml(dir));
+        let recs = match plan {
+            Some(Ok(plan)) => collect(&plan)?,
+            Some(Err(e)) if !jsonl.is_file() => return Err(e),
+            _ => super::results::read_jsonl(&jsonl)?,
         };
         for r in recs {
             let key = super::results::training_config(&r.config);

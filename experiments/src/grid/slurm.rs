@@ -139,8 +139,19 @@ pub fn scripts(plan: &Plan, inv: &Invocation, flags: &SlurmSpec) -> Vec<(String,
         jobs.push(format!("$j{g}"));
         files.push((file, text));
     }
+    // The report job runs where the tasks do: their partition and extra options (an account,
+    // a QOS), none of their CPUs, memory or GPUs.
+    let mut report_opts = String::new();
+    if let Some(first) = order.first() {
+        if let Some(p) = &first.partition {
+            report_opts.push_str(&format!("#SBATCH --partition={}\n", quote(p)));
+        }
+        for extra in &first.sbatch {
+            report_opts.push_str(&format!("#SBATCH {extra}\n"));
+        }
+    }
     let report = format!(
-        "#!/bin/bash\n#SBATCH --job-name={name}-report\n#SBATCH --output={}\n#SBATCH --time=0-00:15:00\n\
+        "#!/bin/bash\n#SBATCH --job-name={name}-report\n#SBATCH --output={}\n#SBATCH --time=0-00:15:00\n{report_opts}\
          # Rebuilds results.jsonl, summary.md, summary.csv and plots/ from every task's result.json.\n\
          set -euo pipefail\ncd {workdir}\nexec {} report {}\n",
         quote(&logs.join("report.log").to_string_lossy()),

@@ -17,7 +17,10 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> DataResult<()> {
         fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    // pid and clock: unique across the processes (and hosts) that may write one file at once.
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let tmp = path.with_file_name(format!(".{name}.tmp{}-{nanos}", std::process::id()));
     let result = (|| {
         let mut f = fs::File::create(&tmp)?;
         f.write_all(bytes)?;
