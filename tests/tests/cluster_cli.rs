@@ -243,4 +243,15 @@ fn report_merges_folders_of_one_grid() {
     assert!(line.contains("different configurations"), "{line}");
     let line = e2e::run_fails(&["report", s(&a), s(&b)]);
     assert!(line.contains("--out"), "{line}");
+    // A folder copied elsewhere (results brought back from a machine) still resumes and
+    // rescores: an evaluation added there is scored from its checkpoints.
+    let moved = dir.path().join("moved");
+    let o = Command::new("cp").args(["-r", s(&a), s(&moved)]).output().unwrap();
+    assert!(o.status.success());
+    let add = ["--set", "seeds=[0]", "--set", "extra_eval.sparse.max_points=500"];
+    experiments(dir.path(), &[&["run", "grid.toml", "--out", s(&moved)][..], &add].concat());
+    for r in runs(&moved) {
+        let rec: serde_json::Value = serde_json::from_str(&read(&r.join("result.json"))).unwrap();
+        assert!(rec["extra"]["sparse"]["miou"].is_number(), "{}: {rec}", r.display());
+    }
 }

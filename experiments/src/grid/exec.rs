@@ -113,6 +113,20 @@ pub fn generate_synthetic<'a>(
     Ok(())
 }
 
+/// Whether two run files train the same run wherever it lives: equal but for `output` and
+/// `semi.burn_in_cache`, which move with a results folder copied to another place or machine.
+pub fn same_run(saved: &str, now: &str) -> bool {
+    let placeless = |text: &str| {
+        let mut t: toml::Table = text.parse().ok()?;
+        t.remove("output");
+        if let Some(semi) = t.get_mut("semi").and_then(|v| v.as_table_mut()) {
+            semi.remove("burn_in_cache");
+        }
+        Some(t)
+    };
+    saved == now || matches!((placeless(saved), placeless(now)), (Some(a), Some(b)) if a == b)
+}
+
 /// Resumes `run` from `dir/checkpoints/last` when a checkpoint is there; a run folder written
 /// by another configuration is an error, not overwritten. Returns the step resumed at.
 pub fn resume_if_started(run: &mut SemiRun, dir: &Path) -> Result<Option<u64>, String> {
@@ -121,7 +135,7 @@ pub fn resume_if_started(run: &mut SemiRun, dir: &Path) -> Result<Option<u64>, S
         return Ok(None);
     }
     let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
-    if saved != run.train_loop.config_text() {
+    if !same_run(&saved, run.train_loop.config_text()) {
         return Err(format!(
             "{}: holds a run of another configuration (config.toml differs); remove the folder to start it again",
             dir.display()

@@ -645,3 +645,14 @@ fn an_extra_eval_added_to_a_finished_grid_scores_it_without_training() {
     assert_eq!((r.rescored, r.failed.len()), (3, 0));
     assert!(!err.exists());
 }
+
+#[test]
+fn a_run_moved_with_its_folder_is_the_same_run() {
+    use super::exec::same_run;
+    let a =
+        "output = \"runs/a/cells/x/seed-0\"\n[loop]\nsteps = 3\n[semi]\nburn_in_cache = \"runs/a/burn_in\"\n";
+    let moved = "output = \"/elsewhere/cells/x/seed-0\"\n[loop]\nsteps = 3\n[semi]\nburn_in_cache = \"/elsewhere/burn_in\"\n";
+    assert!(same_run(a, a) && same_run(a, moved));
+    assert!(!same_run(a, &moved.replace("steps = 3", "steps = 4")), "a training key differs");
+    assert!(!same_run(a, ""), "an empty or unreadable config.toml is another run");
+}
