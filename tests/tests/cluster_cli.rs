@@ -26,8 +26,8 @@ schedule.max_lr = [0.01, 0.005]
     )
 }
 
-/// `experiments ARGS --quiet` in `cwd` on one thread (results depend on the thread count: every
-/// process of a comparison uses the same), asserting success; its stdout.
+/// `experiments ARGS --quiet` in `cwd` on one thread (every process of a comparison uses the
+/// same count, so a thread-count dependence could not enter it), asserting success; its stdout.
 fn experiments(cwd: &Path, args: &[&str]) -> String {
     let threads = if args.contains(&"--workers") { "2" } else { "1" };
     let o = Command::new(experiments_bin())
