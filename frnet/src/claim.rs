@@ -63,6 +63,18 @@ pub fn claim(dir: &Path, stale_after: Duration) -> io::Result<Claimed> {
     }
 }
 
+/// Claims `dir`, waiting (polling every `poll`) while another live process holds it: for work
+/// that every waiter needs done once (a shared burn-in, a dataset), which the waiter then finds
+/// done.
+pub fn claim_when_free(dir: &Path, stale_after: Duration, poll: Duration) -> io::Result<Claim> {
+    loop {
+        match claim(dir, stale_after)? {
+            Claimed::Mine(c) => return Ok(c),
+            Claimed::Held(_) => std::thread::sleep(poll),
+        }
+    }
+}
+
 /// The claim if `path` did not exist.
 fn create(path: &Path, stale_after: Duration) -> io::Result<Option<Claim>> {
     let mut f = match fs::OpenOptions::new().write(true).create_new(true).open(path) {

@@ -84,15 +84,11 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
     }
     let done = |dir: &Path| dir.join(META_FILE).is_file() && read_meta(dir).is_ok_and(|m| m.step >= steps);
     // Several grid workers may reach one burn-in: one trains it, the others wait for it.
-    let _claim = loop {
-        if done(&last) {
-            return Ok(last);
-        }
-        match frnet::claim::claim(&dir, CLAIM_STALE).map_err(|e| file(&dir, &e))? {
-            frnet::claim::Claimed::Mine(c) => break c,
-            frnet::claim::Claimed::Held(_) => std::thread::sleep(std::time::Duration::from_secs(2)),
-        }
-    };
+    if done(&last) {
+        return Ok(last);
+    }
+    let _claim = frnet::claim::claim_when_free(&dir, CLAIM_STALE, std::time::Duration::from_secs(2))
+        .map_err(|e| file(&dir, &e))?;
     if done(&last) {
         return Ok(last);
     }

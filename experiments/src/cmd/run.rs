@@ -124,15 +124,10 @@ fn workers(plan: &Plan, n: usize, quiet: bool) -> Result<()> {
     }
     let out = plan.output();
     // The synthetic data once, before the workers start.
-    let tasks = plan.tasks();
+    crate::grid::exec::generate_synthetic(plan.cells.iter().map(|c| &c.cfg.run), quiet)
+        .map_err(|e| anyhow!(e))?;
     let dirs: Vec<PathBuf> =
-        tasks.iter().map(|&(c, s)| crate::grid::plan::run_dir(out, &plan.cells[c].name, s)).collect();
-    let runs: Vec<_> = tasks
-        .iter()
-        .zip(&dirs)
-        .map(|(&(c, seed), dir)| crate::grid::exec::CellPlan { cell: &plan.cells[c], seed, dir })
-        .collect();
-    crate::grid::exec::Executor::prepare(&mut SemiExecutor { quiet }, &runs).map_err(|e| anyhow!(e))?;
+        plan.tasks().iter().map(|&(c, s)| crate::grid::plan::run_dir(out, &plan.cells[c].name, s)).collect();
     // RAYON_NUM_THREADS, when set, is the budget the workers share (else the machine's cores).
     let cores = std::env::var("RAYON_NUM_THREADS")
         .ok()

@@ -96,15 +96,9 @@ pub fn generate_synthetic<'a>(
                 // writes it, the others wait and then find it up to date.
                 let name = s.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 let lock = s.dir.with_file_name(format!(".{name}.writing"));
-                let _claim = loop {
-                    match frnet::claim::claim(&lock, std::time::Duration::from_secs(120)) {
-                        Ok(frnet::claim::Claimed::Mine(c)) => break c,
-                        Ok(frnet::claim::Claimed::Held(_)) => {
-                            std::thread::sleep(std::time::Duration::from_secs(1))
-                        }
-                        Err(e) => return Err(format!("claiming {}: {e}", lock.display())),
-                    }
-                };
+                let (stale, poll) = (std::time::Duration::from_secs(120), std::time::Duration::from_secs(1));
+                let _claim = frnet::claim::claim_when_free(&lock, stale, poll)
+                    .map_err(|e| format!("claiming {}: {e}", lock.display()))?;
                 crate::cmd::synth::generate(&s.cfg, &s.dir, false, quiet).map_err(|e| format!("{e:#}"))?;
                 done.push(s.dir);
             }

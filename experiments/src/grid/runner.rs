@@ -362,7 +362,7 @@ pub fn run_grid(
         };
         // Another worker may have scored it between the scan and the claim.
         let now = cell_json(run.cell);
-        let Some(rec) = finished(&out, &run.cell.name, run.seed, &now)?.or(Some(rec)) else { continue };
+        let rec = finished(&out, &run.cell.name, run.seed, &now)?.unwrap_or(rec);
         let names = stale_evals(&rec, &now).into_iter().filter(|n| names.contains(n)).collect::<Vec<_>>();
         if names.is_empty() {
             cells_bar.inc(1);
@@ -517,16 +517,24 @@ fn train_one(
 /// rebuilds it, so the tasks of a job array, each of which rewrote results.jsonl as it ended,
 /// leave one whole table; without it, from `DIR/results.jsonl`.
 pub fn report(dir: &Path) -> Result<(String, Vec<PathBuf>), String> {
-    let jsonl = dir.join("results.jsonl");
-    if dir.join("grid.toml").is_file() && dir.join("cells").is_dir() {
-        match read_grid_toml(dir) {
-            Ok(plan) => return refresh(&plan),
-            // A grid.toml an older version wrote with keys this one no longer reads.
-            Err(_) if jsonl.is_file() => {}
-            Err(e) => return Err(e),
-        }
+    match folder_plan(dir)? {
+        Some(plan) => refresh(&plan),
+        None => summarise(dir, super::results::read_jsonl(&dir.join("results.jsonl"))?),
     }
-    summarise(dir, super::results::read_jsonl(&jsonl)?)
+}
+
+/// The plan of a results folder's `grid.toml` when it has one and `cells/`; `None` to read its
+/// results.jsonl instead (no grid.toml, or one an older version wrote with keys this one no
+/// longer reads, beside a results.jsonl).
+fn folder_plan(dir: &Path) -> Result<Option<Plan>, String> {
+    if !(dir.join("grid.toml").is_file() && dir.join("cells").is_dir()) {
+        return Ok(None);
+    }
+    match read_grid_toml(dir) {
+        Ok(plan) => Ok(Some(plan)),
+        Err(_) if dir.join("results.jsonl").is_file() => Ok(None),
+        Err(e) => Err(e),
+    }
 }
 
 /// `experiments report DIR... --out MERGED`: one table from the results of the same grid run in
@@ -547,13 +555,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf>), Str
     let mut records: Vec<ResultRecord> = Vec::new();
     let mut origin: Vec<(String, serde_json::Value, PathBuf)> = Vec::new();
     for dir in dirs {
-        let jsonl = dir.join("results.jsonl");
-        let plan =
-            (dir.join("grid.toml").is_file() && dir.join("cells").is_dir()).then(|| read_grid_toml(dir));
-        let recs = match plan {
-            Some(Ok(plan)) => collect(&plan)?,
-            Some(Err(e)) if !jsonl.is_file() => return Err(e),
-            _ => super::results::read_jsonl(&jsonl)?,
+        let recs = match folder_plan(dir)? {
+            Some(plan) => collect(&plan)?,
+            None => super::results::read_jsonl(&dir.join("results.jsonl"))?,
         };
         for r in recs {
             let key = super::results::training_config(&r.config);
@@ -575,11 +579,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf>), Str
         }
     }
     std::fs::create_dir_all(out).map_err(|e| format!("creating {}: {e}", out.display()))?;
-    let mut files = vec![write_jsonl(out, &{
-        let mut r = records.clone();
-        r.sort_by_key(|r| (r.index, r.seed));
-        r
-    })?];
+    records.sort_by_key(|r| (r.index, r.seed));
+    let mut files = vec![write_jsonl(out, &records)?];
     let (table, more) = summarise(out, records)?;
     files.extend(more);
     Ok((table, files))
