@@ -37,6 +37,8 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// Score each RangeInterpolation window on pixels hidden from labelled scans (label kept, range error).
     InterpHoldout(cmd::interp_holdout::Args),
+    /// Build Robo3D's corrupted benchmark (beam_missing, crosstalk, ...) from a clean labelled split.
+    Corrupt(cmd::corrupt::Args),
     /// Apply one augmentation (flip ... range_interp) or a whole pipeline to a scan; optionally draw it.
     Augment(Box<cmd::augment::Args>),
     /// Train FRNet from a TOML run file (progress, validation, best/last checkpoints, resume).
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::Synth(args) => cmd::synth::run(args, cli.quiet),
         Command::Inspect(args) => cmd::inspect::run(args),
         Command::InterpHoldout(args) => cmd::interp_holdout::run(args),
+        Command::Corrupt(args) => cmd::corrupt::run(args, cli.quiet),
         Command::Augment(args) => cmd::augment::run(*args),
         Command::Train(args) => cmd::train::run(args, cli.quiet),
         Command::Eval(args) => cmd::eval::run(*args, cli.quiet),

@@ -3,8 +3,8 @@
 //! The framework-free augmentation toolkit of the FRNet workspace: FRNet's FrustumMix
 //! ([`FrustumMix`]) and RangeInterpolation ([`RangeInterp`], the nine windows of the paper's
 //! Tab. 7), the peers the paper compares with ([`LaserMix`], [`PolarMix`], [`InstanceCopy`]),
-//! global transforms ([`global`]), and a [`Pipeline`] that chains them from a serde / TOML
-//! config. It also owns the types every crate shares ([`Scan`], [`SensorProfile`]) and the
+//! global transforms ([`global`]), Robo3D's corruptions ([`corrupt`]), and a [`Pipeline`] that
+//! chains them from a serde / TOML config. It also owns the types every crate shares ([`Scan`], [`SensorProfile`]) and the
 //! frustum / range projection of the paper's eq. (1) ([`FrustumGrid`], [`RangeImage`]).
 //!
 //! Every operation splits *sampling* (random choices drawn into a serde plan) from *applying*
@@ -26,6 +26,7 @@
 //! ```
 
 mod angle_split;
+pub mod corrupt;
 mod error;
 pub mod frustum_mix;
 pub mod global;
@@ -43,6 +44,7 @@ pub mod subsample;
 #[cfg(test)]
 mod test_util;
 
+pub use corrupt::{BeamRule, Corrupt, CorruptPlan, Corruption, Level, Robo3dSet};
 pub use error::{Error, Result};
 pub use frustum_mix::{Direction, FrustumMix, FrustumMixPlan};
 pub use global::{

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use candle_core::Device;
 use frnet::data::{read_nuscenes_list, DatasetKind, ScanRef, Split};
+use frnet::eval::robustness::Baseline;
 use frnet::eval::{evaluate, load_model, EvalReport, LoadedModel, Predictor};
 use frnet::knn::{KnnConfig, KnnError};
 use frnet::metrics::{ConfusionMatrix, SegReport};
@@ -20,7 +21,7 @@ use mixing::RangeInterp;
 use serde_json::{json, Value};
 
 use super::params::Dataset;
-use super::require_positive;
+use super::{require_positive, robustness};
 use crate::progress;
 
 /// The model and how it predicts: flags shared by `eval` and `infer`.
@@ -200,6 +201,10 @@ pub struct Args {
     /// it (`output`, as `dataset.max_points_at = "output"` trains).
     #[arg(long, value_enum, value_name = "AT", default_value = "input")]
     max_points_at: At,
+    /// Also score every `<corruption>/<level>` folder of this Robo3D benchmark (`experiments
+    /// corrupt`'s output) and print per-level mIoU, CE, RR, mCE and mRR; `--data` is the clean split.
+    #[arg(long, value_name = "ROOT_C")]
+    robustness: Option<PathBuf>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     json: bool,
@@ -301,6 +306,27 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
     bar.finish_and_clear();
     let map = kind.label_map();
     let names = map.class_names();
+    if let Some(root) = &args.robustness {
+        let predictor = plan.predictor();
+        let levels = robustness::evaluate_levels(&predictor, kind, root, args.max_scans, quiet)?;
+        let clean = 100.0 * report.points.report(&names).miou_sk_api;
+        let set = robustness::robo3d_set(kind);
+        if args.json {
+            let mut v = to_json(&plan, &report, &names)?;
+            v["robustness"] = robustness::to_json(set, clean, &levels);
+            println!("{v}");
+        } else {
+            println!(
+                "{} with {} (step {}); {}",
+                Baseline::minkunet18(set).name,
+                plan.checkpoint.display(),
+                plan.loaded.meta.step,
+                plan.describe_options()
+            );
+            robustness::print_table(set, clean, &levels);
+        }
+        return Ok(());
+    }
     if args.json {
         println!("{}", to_json(&plan, &report, &names)?);
         return Ok(());

@@ -2,6 +2,7 @@
 
 pub mod augment;
 pub mod bench;
+pub mod corrupt;
 pub mod eval;
 pub mod eval_labels;
 pub mod infer;
@@ -9,6 +10,7 @@ pub mod inspect;
 pub mod interp_holdout;
 pub mod params;
 pub mod report;
+pub mod robustness;
 pub mod run;
 pub mod synth;
 pub mod train;

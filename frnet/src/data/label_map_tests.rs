@@ -309,3 +309,22 @@ fn semantic_kitti_matches_the_real_yaml() {
         assert_eq!(m.color_rgb(t), [c[2], c[1], c[0]], "class {t}");
     }
 }
+
+#[test]
+fn robo3ds_corruption_labels_train_as_ignore() {
+    use mixing::corrupt::{Corruption, Robo3dSet};
+    for (set, map) in
+        [(Robo3dSet::Semantickitti, LabelMap::semantic_kitti()), (Robo3dSet::Nuscenes, LabelMap::nuscenes())]
+    {
+        for c in [Corruption::Fog, Corruption::Snow, Corruption::Crosstalk] {
+            let raw = set.noise_label(c);
+            assert_eq!(map.to_train(raw), map.ignore_index(), "{} raw {raw}", map.name());
+        }
+        // Every vehicle group incomplete echo thins is one training class.
+        for group in set.vehicle_classes() {
+            let t = map.to_train(group[0]);
+            assert!(t < map.ignore_index() && group.iter().all(|&r| map.to_train(r) == t), "{group:?}");
+        }
+    }
+    assert_eq!(Robo3dSet::Nuscenes.noise_label(Corruption::Crosstalk), 43);
+}

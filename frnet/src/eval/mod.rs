@@ -4,6 +4,7 @@
 
 mod load;
 mod predict;
+pub mod robustness;
 
 #[cfg(test)]
 mod tests;

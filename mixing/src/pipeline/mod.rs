@@ -18,7 +18,7 @@
 //! ```
 //!
 //! The ops are `flip`, `rotate`, `scale`, `translate`, `jitter`, `subsample`, `frustum_mix`,
-//! `laser_mix`, `polar_mix`, `instance_copy` and `range_interp`, their keys those of the config structs
+//! `laser_mix`, `polar_mix`, `instance_copy`, `range_interp` and `corrupt` (a Robo3D corruption), their keys those of the config structs
 //! ([`Flip`], …). Keys left out take the operation's defaults; unknown keys and unknown ops
 //! are errors.
 //! [`Pipeline::new`] validates every step before anything runs, so a bad config fails at
@@ -80,6 +80,7 @@ use serde::{Deserialize, Serialize};
 
 pub use plan::{MixPlan, PipelinePlan, StepPlan};
 
+use crate::corrupt::Corrupt;
 use crate::error::{Error, Result};
 use crate::frustum_mix::{Direction, FrustumMix, FrustumMixPlan};
 use crate::global::{Flip, Jitter, Rotate, Scale, Translate};
@@ -134,6 +135,7 @@ pub enum Op {
     PolarMix(PolarMix),
     InstanceCopy(InstanceCopy),
     RangeInterp(RangeInterp),
+    Corrupt(Corrupt),
 }
 
 macro_rules! op_from {
@@ -156,7 +158,8 @@ op_from!(
     LaserMix,
     PolarMix,
     InstanceCopy,
-    RangeInterp
+    RangeInterp,
+    Corrupt
 );
 
 impl Op {
@@ -173,6 +176,7 @@ impl Op {
             Op::PolarMix(_) => OpKind::PolarMix,
             Op::InstanceCopy(_) => OpKind::InstanceCopy,
             Op::RangeInterp(_) => OpKind::RangeInterp,
+            Op::Corrupt(_) => OpKind::Corrupt,
         }
     }
 
@@ -214,6 +218,7 @@ impl Op {
             }
             Op::InstanceCopy(_) => Ok(()),
             Op::RangeInterp(r) => r.validate().map(|_| ()),
+            Op::Corrupt(c) => c.validate(),
         }
     }
 }
@@ -233,10 +238,11 @@ pub enum OpKind {
     PolarMix,
     InstanceCopy,
     RangeInterp,
+    Corrupt,
 }
 
 impl OpKind {
-    pub const ALL: [OpKind; 11] = [
+    pub const ALL: [OpKind; 12] = [
         OpKind::Flip,
         OpKind::Rotate,
         OpKind::Scale,
@@ -248,6 +254,7 @@ impl OpKind {
         OpKind::PolarMix,
         OpKind::InstanceCopy,
         OpKind::RangeInterp,
+        OpKind::Corrupt,
     ];
 
     pub fn name(self) -> &'static str {
@@ -263,6 +270,7 @@ impl OpKind {
             OpKind::PolarMix => "polar_mix",
             OpKind::InstanceCopy => "instance_copy",
             OpKind::RangeInterp => "range_interp",
+            OpKind::Corrupt => "corrupt",
         }
     }
 
@@ -437,6 +445,7 @@ impl Pipeline {
             Op::Jitter(t) => transform(t, rng, scan, StepPlan::Jitter),
             Op::Subsample(t) => transform(t, rng, scan, StepPlan::Subsample),
             Op::RangeInterp(t) => transform(t, rng, scan, StepPlan::RangeInterp),
+            Op::Corrupt(t) => transform(t, rng, scan, StepPlan::Corrupt),
             Op::FrustumMix(m) => self.mix(i, m, rng, scan, source, StepPlan::FrustumMix),
             Op::LaserMix(m) => self.mix(i, m, rng, scan, source, StepPlan::LaserMix),
             Op::PolarMix(m) => self.mix(i, m, rng, scan, source, StepPlan::PolarMix),

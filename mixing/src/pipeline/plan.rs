@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{load, OpKind, PipelineError, ScanSource};
+use crate::corrupt::{Corrupt, CorruptPlan};
 use crate::error::{Error, Result};
 use crate::frustum_mix::{FrustumMix, FrustumMixPlan};
 use crate::global::{
@@ -39,6 +40,7 @@ pub enum StepPlan {
     InstanceCopy(MixPlan<InstanceCopyPlan>),
     /// RangeInterpolation draws nothing: its settings are the plan.
     RangeInterp(RangeInterp),
+    Corrupt(CorruptPlan),
     /// The gate drew "no": the scan went through unchanged. `of` names the step's operation,
     /// so a plan still lines up with its config.
     Skipped {
@@ -92,6 +94,7 @@ impl StepPlan {
             StepPlan::PolarMix(_) => OpKind::PolarMix,
             StepPlan::InstanceCopy(_) => OpKind::InstanceCopy,
             StepPlan::RangeInterp(_) => OpKind::RangeInterp,
+            StepPlan::Corrupt(_) => OpKind::Corrupt,
             StepPlan::Skipped { of } => *of,
         }
     }
@@ -125,6 +128,7 @@ impl StepPlan {
             StepPlan::PolarMix(m) => m.apply(&PolarMix::default(), scan, source),
             StepPlan::InstanceCopy(m) => m.apply(&InstanceCopy::default(), scan, source),
             StepPlan::RangeInterp(p) => p.apply(p, scan),
+            StepPlan::Corrupt(p) => Corrupt::default().apply(p, scan),
             StepPlan::Skipped { .. } => Ok(scan.clone()),
         }
     }

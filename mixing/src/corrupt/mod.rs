@@ -1,0 +1,351 @@
+//! Robo3D's corruptions (Kong et al., ICCV 2023): the eight ways SemanticKITTI-C and
+//! nuScenes-C degrade a clean validation scan, each at light / moderate / heavy, as ordinary
+//! [`Transform`]s — a sample step draws a [`CorruptPlan`], an apply step replays it byte for
+//! byte — so a corruption can build a benchmark (`experiments corrupt`) or be a training
+//! augmentation inside a [`Pipeline`](crate::Pipeline).
+//!
+//! Parameters are Robo3D's generators' (`create/{semantickitti_c,nuscenes_c}/<type>/`,
+//! datasets.md §5.2). Labels are raw ids, as the loaders return them: deleted points take their
+//! labels with them, and points a corruption displaces into noise are relabelled with Robo3D's
+//! ignore ids (21 fog / 22 snow / 23 crosstalk on KITTI, 41 / 42 / 43 on nuScenes), which the
+//! label maps send to ignore.
+//!
+//! Deviations: the random draws are ChaCha8 streams from a plan's seed, not numpy's global
+//! seed 1205, so the distributions are Robo3D's but the particular noise is not; nuScenes'
+//! moderate / heavy crosstalk and motion blur are absent from Robo3D's code and are scaled here
+//! by KITTI's ratios (see [`Params`]). Fog, snow and wet ground (physical models) are not
+//! implemented yet and are refused with an error naming them.
+
+mod beam_missing;
+mod beams;
+mod cross_sensor;
+mod crosstalk;
+mod incomplete_echo;
+mod motion_blur;
+#[cfg(test)]
+mod tests;
+
+use std::fmt;
+use std::str::FromStr;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+pub use beams::BeamRule;
+
+use crate::error::{Error, Result};
+use crate::op::{GridSpec, Transform};
+use crate::scan::Scan;
+
+/// The eight corruptions, in Robo3D's table order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Corruption {
+    Fog,
+    WetGround,
+    Snow,
+    MotionBlur,
+    BeamMissing,
+    Crosstalk,
+    IncompleteEcho,
+    CrossSensor,
+}
+
+impl Corruption {
+    pub const ALL: [Corruption; 8] = [
+        Corruption::Fog,
+        Corruption::WetGround,
+        Corruption::Snow,
+        Corruption::MotionBlur,
+        Corruption::BeamMissing,
+        Corruption::Crosstalk,
+        Corruption::IncompleteEcho,
+        Corruption::CrossSensor,
+    ];
+
+    /// The folder name of Robo3D's layout (`fog`, `wet_ground`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            Corruption::Fog => "fog",
+            Corruption::WetGround => "wet_ground",
+            Corruption::Snow => "snow",
+            Corruption::MotionBlur => "motion_blur",
+            Corruption::BeamMissing => "beam_missing",
+            Corruption::Crosstalk => "crosstalk",
+            Corruption::IncompleteEcho => "incomplete_echo",
+            Corruption::CrossSensor => "cross_sensor",
+        }
+    }
+
+    /// Whether this build can generate it (the physical weather models are not written yet).
+    pub fn is_implemented(self) -> bool {
+        !matches!(self, Corruption::Fog | Corruption::WetGround | Corruption::Snow)
+    }
+}
+
+impl fmt::Display for Corruption {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Corruption {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Corruption::ALL.into_iter().find(|c| c.name() == s).ok_or(Error::Invalid {
+            key: "corruption",
+            value: s.into(),
+            reason: "expected fog, wet_ground, snow, motion_blur, beam_missing, crosstalk, incomplete_echo or cross_sensor",
+        })
+    }
+}
+
+/// Robo3D's three severities.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Level {
+    Light,
+    Moderate,
+    Heavy,
+}
+
+impl Level {
+    pub const ALL: [Level; 3] = [Level::Light, Level::Moderate, Level::Heavy];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Light => "light",
+            Level::Moderate => "moderate",
+            Level::Heavy => "heavy",
+        }
+    }
+
+    /// 0, 1, 2: the index into a generator's per-severity lists.
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+impl fmt::Display for Level {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Level {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Level::ALL.into_iter().find(|l| l.name() == s).ok_or(Error::Invalid {
+            key: "level",
+            value: s.into(),
+            reason: "expected light, moderate or heavy",
+        })
+    }
+}
+
+/// Which of Robo3D's two benchmarks a corruption follows: its sensor (64 or 32 beams), its
+/// parameters and its ignore label ids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Robo3dSet {
+    /// SemanticKITTI-C: HDL-64E, raw SemanticKITTI ids.
+    #[default]
+    Semantickitti,
+    /// nuScenes-C: HDL-32E, raw nuScenes-lidarseg ids.
+    Nuscenes,
+}
+
+impl Robo3dSet {
+    /// The range grid the elevation-row beam rule projects on: one row per beam.
+    pub fn beam_grid(self) -> GridSpec {
+        match self {
+            Robo3dSet::Semantickitti => {
+                GridSpec { height: 64, width: 2048, fov_up_deg: 3.0, fov_down_deg: -25.0 }
+            }
+            Robo3dSet::Nuscenes => {
+                GridSpec { height: 32, width: 1920, fov_up_deg: 10.0, fov_down_deg: -30.0 }
+            }
+        }
+    }
+
+    /// Robo3D's raw label for points moved into noise by fog, snow and crosstalk.
+    pub fn noise_label(self, c: Corruption) -> u32 {
+        let base = match self {
+            Robo3dSet::Semantickitti => 20,
+            Robo3dSet::Nuscenes => 40,
+        };
+        base + match c {
+            Corruption::Snow => 2,
+            Corruption::Crosstalk => 3,
+            _ => 1,
+        }
+    }
+
+    /// Robo3D's vehicle classes for incomplete echo, as groups of raw ids (one group per
+    /// training class): SemanticKITTI lm 1–5 (car, bicycle, motorcycle, truck, other-vehicle,
+    /// with their moving-* ids), nuScenes devkit classes 2–6, 9, 10 (bicycle, bus, car,
+    /// construction vehicle, motorcycle, trailer, truck).
+    pub fn vehicle_classes(self) -> Vec<Vec<u32>> {
+        match self {
+            Robo3dSet::Semantickitti => {
+                vec![vec![10, 252], vec![11], vec![15], vec![18, 258], vec![13, 16, 20, 256, 257, 259]]
+            }
+            Robo3dSet::Nuscenes => {
+                vec![vec![14], vec![15, 16], vec![17], vec![18], vec![21], vec![22], vec![23]]
+            }
+        }
+    }
+}
+
+/// One corruption at one severity for one benchmark: the operation's config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Corrupt {
+    pub corruption: Corruption,
+    pub level: Level,
+    #[serde(default)]
+    pub dataset: Robo3dSet,
+}
+
+impl Default for Corrupt {
+    fn default() -> Self {
+        Self {
+            corruption: Corruption::BeamMissing,
+            level: Level::Moderate,
+            dataset: Robo3dSet::Semantickitti,
+        }
+    }
+}
+
+/// What a corruption drew; `apply` reads nothing else. Per-point noise is regenerated from
+/// `seed` (ChaCha8 stream 0), so a plan stays a few bytes for any scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "corruption", rename_all = "snake_case", deny_unknown_fields)]
+pub enum CorruptPlan {
+    /// Delete every point of these beams (drawn with replacement, so ids can repeat).
+    BeamMissing { rule: BeamRule, beams: Vec<u32> },
+    /// Delete these beams, then keep every `keep_every`-th remaining point.
+    CrossSensor { rule: BeamRule, beams: Vec<u32>, keep_every: usize },
+    /// Add `sigma`·N(0, 1) to x, y, z and intensity of `count` distinct points; relabel them.
+    Crosstalk { seed: u64, count: usize, sigma: f32, label: u32 },
+    /// Per class group with more than `min_points` points, delete ⌊count · ratio⌋ of them.
+    IncompleteEcho { seed: u64, ratio: f64, min_points: usize, classes: Vec<Vec<u32>> },
+    /// Shift all points by `offset`, then jitter each by N(0, σ/10) in x, y and N(0, σ/20) in z,
+    /// clipped to ±3σ.
+    MotionBlur { offset: [f32; 3], seed: u64, sigma: f32 },
+}
+
+/// Robo3D's per-severity parameters (light, moderate, heavy).
+pub struct Params;
+
+impl Params {
+    /// Beams beam_missing deletes: 16/32/48 of 64, 8/16/24 of 32.
+    pub fn beam_missing_count(set: Robo3dSet, level: Level) -> usize {
+        let per = match set {
+            Robo3dSet::Semantickitti => 16,
+            Robo3dSet::Nuscenes => 8,
+        };
+        per * (level.index() + 1)
+    }
+
+    /// Crosstalk's share of points: KITTI 0.006/0.008/0.01. nuScenes' light 0.03 is Robo3D's;
+    /// its moderate / heavy are not in Robo3D's code and are 0.03 scaled as KITTI's (0.04, 0.05).
+    pub fn crosstalk_fraction(set: Robo3dSet, level: Level) -> f64 {
+        match set {
+            Robo3dSet::Semantickitti => [0.006, 0.008, 0.01][level.index()],
+            Robo3dSet::Nuscenes => [0.03, 0.04, 0.05][level.index()],
+        }
+    }
+
+    /// Motion blur's σ in metres: 0.2/0.25/0.3 (nuScenes' moderate / heavy are not in Robo3D's
+    /// code and take KITTI's).
+    pub fn motion_blur_sigma(_set: Robo3dSet, level: Level) -> f32 {
+        [0.2, 0.25, 0.3][level.index()]
+    }
+
+    /// Incomplete echo's share of each vehicle class deleted.
+    pub fn incomplete_echo_ratio(_set: Robo3dSet, level: Level) -> f64 {
+        [0.75, 0.85, 0.95][level.index()]
+    }
+}
+
+impl Corrupt {
+    pub fn new(corruption: Corruption, level: Level, dataset: Robo3dSet) -> Self {
+        Self { corruption, level, dataset }
+    }
+
+    /// Refuses what this build cannot generate, naming it.
+    pub fn validate(&self) -> Result<()> {
+        if !self.corruption.is_implemented() {
+            return Err(Error::Invalid {
+                key: "corrupt.corruption",
+                value: self.corruption.name().into(),
+                reason: "the physical weather models (fog, snow, wet_ground) are not implemented yet",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Transform for Corrupt {
+    type Plan = CorruptPlan;
+
+    fn sample<R: Rng + ?Sized>(&self, rng: &mut R, scan: &Scan) -> Result<CorruptPlan> {
+        scan.check_input("scan")?;
+        self.validate()?;
+        let (set, level) = (self.dataset, self.level);
+        Ok(match self.corruption {
+            Corruption::BeamMissing => beam_missing::sample(rng, scan, set, level),
+            Corruption::CrossSensor => cross_sensor::plan(scan, set, level),
+            Corruption::Crosstalk => CorruptPlan::Crosstalk {
+                seed: rng.random(),
+                count: (Params::crosstalk_fraction(set, level) * scan.len() as f64) as usize,
+                sigma: 3.0,
+                label: set.noise_label(Corruption::Crosstalk),
+            },
+            Corruption::IncompleteEcho => CorruptPlan::IncompleteEcho {
+                seed: rng.random(),
+                ratio: Params::incomplete_echo_ratio(set, level),
+                min_points: 10,
+                classes: set.vehicle_classes(),
+            },
+            Corruption::MotionBlur => motion_blur::sample(rng, Params::motion_blur_sigma(set, level)),
+            Corruption::Fog | Corruption::WetGround | Corruption::Snow => unreachable!("refused by validate"),
+        })
+    }
+
+    fn apply(&self, plan: &CorruptPlan, scan: &Scan) -> Result<Scan> {
+        scan.check_input("scan")?;
+        match plan {
+            CorruptPlan::BeamMissing { rule, beams } => beam_missing::apply(scan, rule, beams),
+            CorruptPlan::CrossSensor { rule, beams, keep_every } => {
+                cross_sensor::apply(scan, rule, beams, *keep_every)
+            }
+            CorruptPlan::Crosstalk { seed, count, sigma, label } => {
+                crosstalk::apply(scan, *seed, *count, *sigma, *label)
+            }
+            CorruptPlan::IncompleteEcho { seed, ratio, min_points, classes } => {
+                incomplete_echo::apply(scan, *seed, *ratio, *min_points, classes)
+            }
+            CorruptPlan::MotionBlur { offset, seed, sigma } => {
+                motion_blur::apply(scan, *offset, *seed, *sigma)
+            }
+        }
+    }
+}
+
+/// The points whose beam is not in `drop`, in scan order.
+fn keep_beams(scan: &Scan, rule: &BeamRule, drop: &[u32]) -> Result<Vec<usize>> {
+    let ids = rule.beam_ids(scan)?;
+    let beams = ids
+        .iter()
+        .copied()
+        .max()
+        .map_or(0, |m| m as usize + 1)
+        .max(drop.iter().map(|&b| b as usize + 1).max().unwrap_or(0));
+    let mut dropped = vec![false; beams];
+    for &b in drop {
+        dropped[b as usize] = true;
+    }
+    Ok((0..scan.len()).filter(|&i| !dropped[ids[i] as usize]).collect())
+}

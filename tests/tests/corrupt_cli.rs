@@ -1,0 +1,205 @@
+//! `experiments corrupt` and `experiments eval --robustness` end to end: Robo3D's layout from a
+//! synthetic kitti64 split, plans that replay each corrupted scan from its clean one, a rerun
+//! that writes nothing, one-line errors, and CE / RR recomputed from the per-level mIoUs.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use candle_core::Device;
+use e2e::{run, run_fails, run_json, s, text};
+use frnet::checkpoint::{save_checkpoint, CheckpointMeta};
+use frnet::data::{kitti, DatasetKind};
+use frnet::model::ModelConfig;
+use mixing::corrupt::{Corrupt, CorruptPlan};
+use mixing::Transform;
+use serde_json::Value;
+
+struct Fixture {
+    root: PathBuf,
+    corrupted: PathBuf,
+    checkpoint: PathBuf,
+}
+
+const CORRUPTIONS: &str = "beam_missing,crosstalk,cross_sensor,incomplete_echo,motion_blur";
+
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join("corrupt_cli");
+        let root = base.join("synth");
+        let out = run(&["synth", "--out", s(&root), "--sequences", "1", "--scans-per-sequence", "2"]);
+        assert!(out.status.success(), "synth failed: {}", text(&out).1);
+        let corrupted = base.join("synth-c");
+        let _ = fs::remove_dir_all(&corrupted);
+        let out = run(&[
+            "corrupt",
+            "--input",
+            s(&root.join("sequences/00")),
+            "--out",
+            s(&corrupted),
+            "--corruptions",
+            CORRUPTIONS,
+            "--levels",
+            "light,heavy",
+        ]);
+        assert!(out.status.success(), "corrupt failed: {}", text(&out).1);
+        let cfg = ModelConfig::frnet_tiny(DatasetKind::SemanticKitti);
+        let (vm, _) = frnet::model::build_model(&cfg, Some(1), &Device::Cpu).unwrap();
+        let checkpoint = base.join("frnet-tiny");
+        let meta =
+            CheckpointMeta { metric_name: "miou_present".into(), extra: Value::Null, ..Default::default() };
+        save_checkpoint(&checkpoint, &vm, &cfg, None, &meta).unwrap();
+        Fixture { root, corrupted, checkpoint }
+    })
+}
+
+fn level_dir(f: &Fixture, c: &str, l: &str) -> PathBuf {
+    f.corrupted.join(c).join(l)
+}
+
+#[test]
+fn corrupt_writes_robo3ds_layout_and_every_scan_replays_from_its_plan() {
+    let f = fixture();
+    for c in CORRUPTIONS.split(',') {
+        for l in ["light", "heavy"] {
+            let dir = level_dir(f, c, l);
+            assert!(dir.join("corrupt.toml").is_file(), "{}", dir.display());
+            assert!(!dir.join("moderate").exists());
+            for frame in ["000000", "000001"] {
+                let clean = kitti::read_scan(
+                    &f.root.join(format!("sequences/00/velodyne/{frame}.bin")),
+                    Some(&f.root.join(format!("sequences/00/labels/{frame}.label"))),
+                )
+                .unwrap();
+                let bin = dir.join(format!("velodyne/{frame}.bin"));
+                let label = dir.join(format!("labels/{frame}.label"));
+                let out = kitti::read_scan(&bin, Some(&label)).unwrap();
+                let plan: CorruptPlan = serde_json::from_str(
+                    &fs::read_to_string(dir.join(format!("plans/{frame}.json"))).unwrap(),
+                )
+                .unwrap();
+                let replay = Corrupt::default().apply(&plan, &clean).unwrap();
+                assert_eq!(replay.xyzi, out.xyzi, "{c} {l} {frame}: the plan replays the written points");
+                assert_eq!(replay.semantic, out.semantic, "{c} {l} {frame}: and their labels");
+                let sem = out.semantic.as_ref().unwrap();
+                match c {
+                    "crosstalk" => {
+                        let want = ((if l == "light" { 0.006 } else { 0.01 }) * clean.len() as f64) as usize;
+                        assert_eq!(sem.iter().filter(|&&x| x == 23).count(), want, "{c} {l}");
+                        assert_eq!(out.len(), clean.len());
+                    }
+                    "motion_blur" => assert_eq!(out.semantic, clean.semantic),
+                    "cross_sensor" => {
+                        // Heavy keeps 16 of 64 beams, light 48, then every second point.
+                        let keep = if l == "light" { 48.0 } else { 16.0 } / 64.0 / 2.0;
+                        let share = out.len() as f64 / clean.len() as f64;
+                        assert!(
+                            (share - keep).abs() < 0.08,
+                            "{c} {l}: kept {share:.3}, want about {keep:.3}"
+                        );
+                    }
+                    _ => assert!(out.len() < clean.len(), "{c} {l}: points deleted"),
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_rerun_writes_nothing_and_bad_settings_are_one_line_errors() {
+    let f = fixture();
+    let input = f.root.join("sequences/00");
+    let bin = level_dir(f, "crosstalk", "heavy").join("velodyne/000001.bin");
+    let before = fs::read(&bin).unwrap();
+    let args = ["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", CORRUPTIONS];
+    let out = run(&[&args[..], &["--levels", "light,heavy"]].concat());
+    let (_, stderr) = text(&out);
+    assert!(
+        out.status.success() && stderr.contains("wrote 0 corrupted scans (20 already there)"),
+        "{stderr}"
+    );
+    assert_eq!(fs::read(&bin).unwrap(), before);
+
+    let err = run_fails(&[&args[..], &["--levels", "heavy", "--seed", "7"]].concat());
+    assert!(err.contains("other settings") && err.contains("--force"), "{err}");
+    let err = run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", "fog"]);
+    assert!(err.contains("fog") && err.contains("not implemented"), "{err}");
+    let err = run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--levels", "severe"]);
+    assert!(err.contains("severe"), "{err}");
+    let err = run_fails(&["corrupt", "--input", s(&f.root), "--out", s(&f.corrupted)]);
+    assert!(err.contains("sequences/08"), "{err}");
+}
+
+#[test]
+fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() {
+    let f = fixture();
+    let v = run_json(&[
+        "eval",
+        "--checkpoint",
+        s(&f.checkpoint),
+        "--data",
+        s(&f.root),
+        "--sequences",
+        "00",
+        "--robustness",
+        s(&f.corrupted),
+    ]);
+    let r = &v["robustness"];
+    let clean = r["clean_miou"].as_f64().unwrap();
+    assert!((clean - 100.0 * v["points"]["miou_sk_api"].as_f64().unwrap()).abs() < 1e-9);
+    let levels = r["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), 10, "5 corruptions × 2 levels: {r}");
+    assert!(levels.iter().all(|l| l["scans"] == 2));
+    // Only two levels each: no corruption is complete, so no CE / RR and no means.
+    assert_eq!(r["corruptions"].as_array().unwrap().len(), 0);
+    assert!(r["mce"].is_null() && r["mrr"].is_null());
+
+    // With the moderate level too, crosstalk is complete: CE and RR from its three mIoUs and
+    // Robo3D's baseline mean for crosstalk (58.34), recomputed here.
+    let input = f.root.join("sequences/00");
+    let out = run(&[
+        "corrupt",
+        "--input",
+        s(&input),
+        "--out",
+        s(&f.corrupted),
+        "--corruptions",
+        "crosstalk",
+        "--levels",
+        "moderate",
+    ]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let v = run_json(&[
+        "eval",
+        "--checkpoint",
+        s(&f.checkpoint),
+        "--data",
+        s(&f.root),
+        "--sequences",
+        "00",
+        "--robustness",
+        s(&f.corrupted),
+    ]);
+    let r = &v["robustness"];
+    let m: Vec<f64> = ["light", "moderate", "heavy"]
+        .iter()
+        .map(|l| {
+            r["levels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|x| x["corruption"] == "crosstalk" && x["level"] == *l)
+                .unwrap()["miou"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    let ct = &r["corruptions"][0];
+    assert_eq!(ct["corruption"], "crosstalk");
+    let ce = 100.0 * m.iter().map(|x| 100.0 - x).sum::<f64>() / (3.0 * (100.0 - 58.34));
+    let rr = 100.0 * m.iter().sum::<f64>() / (3.0 * clean);
+    assert!((ct["ce"].as_f64().unwrap() - ce).abs() < 1e-9, "{ct} vs {ce}");
+    assert!((ct["rr"].as_f64().unwrap() - rr).abs() < 1e-9, "{ct} vs {rr}");
+    fs::remove_dir_all(level_dir(f, "crosstalk", "moderate")).unwrap();
+}
