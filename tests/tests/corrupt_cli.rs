@@ -21,7 +21,7 @@ struct Fixture {
     checkpoint: PathBuf,
 }
 
-const CORRUPTIONS: &str = "beam_missing,crosstalk,cross_sensor,incomplete_echo,motion_blur";
+const CORRUPTIONS: &str = "fog,beam_missing,crosstalk,cross_sensor,incomplete_echo,motion_blur";
 
 fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
@@ -90,6 +90,19 @@ fn corrupt_writes_robo3ds_layout_and_every_scan_replays_from_its_plan() {
                         assert_eq!(out.len(), clean.len());
                     }
                     "motion_blur" => assert_eq!(out.semantic, clean.semantic),
+                    "fog" => {
+                        // Same points, each either attenuated in place or moved into the fog (21).
+                        assert_eq!(out.len(), clean.len());
+                        let (a, b) = (sem, clean.semantic.as_ref().unwrap());
+                        for i in 0..out.len() {
+                            if a[i] == 21 {
+                                assert!(out.xyzi[i].iter().all(|v| v.is_finite()), "{c} {l}: fog point {i}");
+                            } else {
+                                assert_eq!((a[i], &out.xyzi[i][..3]), (b[i], &clean.xyzi[i][..3]));
+                                assert!(out.xyzi[i][3] <= clean.xyzi[i][3], "{c} {l}: attenuated");
+                            }
+                        }
+                    }
                     "cross_sensor" => {
                         // Heavy keeps 16 of 64 beams, light 48, then every second point.
                         let keep = if l == "light" { 48.0 } else { 16.0 } / 64.0 / 2.0;
@@ -116,15 +129,16 @@ fn a_rerun_writes_nothing_and_bad_settings_are_one_line_errors() {
     let out = run(&[&args[..], &["--levels", "light,heavy"]].concat());
     let (_, stderr) = text(&out);
     assert!(
-        out.status.success() && stderr.contains("wrote 0 corrupted scans (20 already there)"),
+        out.status.success() && stderr.contains("wrote 0 corrupted scans (24 already there)"),
         "{stderr}"
     );
     assert_eq!(fs::read(&bin).unwrap(), before);
 
     let err = run_fails(&[&args[..], &["--levels", "heavy", "--seed", "7"]].concat());
     assert!(err.contains("other settings") && err.contains("--force"), "{err}");
-    let err = run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", "fog"]);
-    assert!(err.contains("fog") && err.contains("not implemented"), "{err}");
+    let err =
+        run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", "snow"]);
+    assert!(err.contains("snow") && err.contains("not implemented"), "{err}");
     let err = run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--levels", "severe"]);
     assert!(err.contains("severe"), "{err}");
     let err = run_fails(&["corrupt", "--input", s(&f.root), "--out", s(&f.corrupted)]);
@@ -149,7 +163,7 @@ fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() 
     let clean = r["clean_miou"].as_f64().unwrap();
     assert!((clean - 100.0 * v["points"]["miou_sk_api"].as_f64().unwrap()).abs() < 1e-9);
     let levels = r["levels"].as_array().unwrap();
-    assert_eq!(levels.len(), 10, "5 corruptions × 2 levels: {r}");
+    assert_eq!(levels.len(), 12, "6 corruptions × 2 levels: {r}");
     assert!(levels.iter().all(|l| l["scans"] == 2));
     // Only two levels each: no corruption is complete, so no CE / RR and no means.
     assert_eq!(r["corruptions"].as_array().unwrap().len(), 0);

@@ -13,13 +13,15 @@
 //! Deviations: the random draws are ChaCha8 streams from a plan's seed, not numpy's global
 //! seed 1205, so the distributions are Robo3D's but the particular noise is not; nuScenes'
 //! moderate / heavy crosstalk and motion blur are absent from Robo3D's code and are scaled here
-//! by KITTI's ratios (see [`Params`]). Fog, snow and wet ground (physical models) are not
+//! by KITTI's ratios (see [`Params`]). Fog follows Hahner et al.'s model with its lookup table
+//! built from the model's equation ([`fog`]). Snow and wet ground (physical models) are not
 //! implemented yet and are refused with an error naming them.
 
 mod beam_missing;
 mod beams;
 mod cross_sensor;
 mod crosstalk;
+pub mod fog;
 mod incomplete_echo;
 mod motion_blur;
 #[cfg(test)]
@@ -77,9 +79,10 @@ impl Corruption {
         }
     }
 
-    /// Whether this build can generate it (the physical weather models are not written yet).
+    /// Whether this build can generate it (snow's and wet ground's physical models are not
+    /// written yet).
     pub fn is_implemented(self) -> bool {
-        !matches!(self, Corruption::Fog | Corruption::WetGround | Corruption::Snow)
+        !matches!(self, Corruption::WetGround | Corruption::Snow)
     }
 }
 
@@ -230,6 +233,9 @@ pub enum CorruptPlan {
     Crosstalk { seed: u64, count: usize, sigma: f32, label: u32 },
     /// Per class group with more than `min_points` points, delete ⌊count · ratio⌋ of them.
     IncompleteEcho { seed: u64, ratio: f64, min_points: usize, classes: Vec<Vec<u32>> },
+    /// Hahner's fog at extinction `alpha` and backscatter `beta`: attenuate, and move points
+    /// whose fog echo is stronger to the fog (labelled `label`); nuScenes rounds intensities.
+    Fog { alpha: f64, beta: f64, seed: u64, label: u32, round_intensity: bool },
     /// Shift all points by `offset`, then jitter each by N(0, σ/10) in x, y and N(0, σ/20) in z,
     /// clipped to ±3σ.
     MotionBlur { offset: [f32; 3], seed: u64, sigma: f32 },
@@ -280,7 +286,7 @@ impl Corrupt {
             return Err(Error::Invalid {
                 key: "corrupt.corruption",
                 value: self.corruption.name().into(),
-                reason: "the physical weather models (fog, snow, wet_ground) are not implemented yet",
+                reason: "the physical weather models of snow and wet_ground are not implemented yet",
             });
         }
         Ok(())
@@ -310,7 +316,14 @@ impl Transform for Corrupt {
                 classes: set.vehicle_classes(),
             },
             Corruption::MotionBlur => motion_blur::sample(rng, Params::motion_blur_sigma(set, level)),
-            Corruption::Fog | Corruption::WetGround | Corruption::Snow => unreachable!("refused by validate"),
+            Corruption::Fog => CorruptPlan::Fog {
+                alpha: fog::sample_alpha(rng),
+                beta: fog::BETAS[level.index()],
+                seed: rng.random(),
+                label: set.noise_label(Corruption::Fog),
+                round_intensity: set == Robo3dSet::Nuscenes,
+            },
+            Corruption::WetGround | Corruption::Snow => unreachable!("refused by validate"),
         })
     }
 
@@ -326,6 +339,9 @@ impl Transform for Corrupt {
             }
             CorruptPlan::IncompleteEcho { seed, ratio, min_points, classes } => {
                 incomplete_echo::apply(scan, *seed, *ratio, *min_points, classes)
+            }
+            CorruptPlan::Fog { alpha, beta, seed, label, round_intensity } => {
+                fog::apply(scan, *alpha, *beta, *seed, *label, *round_intensity)
             }
             CorruptPlan::MotionBlur { offset, seed, sigma } => {
                 motion_blur::apply(scan, *offset, *seed, *sigma)

@@ -189,7 +189,7 @@ fn plans_replay_byte_identically_from_json_with_a_default_instance() {
 
 #[test]
 fn weather_models_are_refused_by_name_until_they_exist() {
-    for c in [Corruption::Fog, Corruption::Snow, Corruption::WetGround] {
+    for c in [Corruption::Snow, Corruption::WetGround] {
         let err = Corrupt::new(c, Level::Light, Robo3dSet::Semantickitti)
             .run(&mut rng(0), &native_order(4, 4))
             .unwrap_err()
@@ -258,7 +258,100 @@ fn a_corruption_is_a_pipeline_step_whose_plan_replays_from_toml() {
     assert_eq!(back.replay(&scan, none).unwrap(), out);
 
     let bad: Result<PipelineConfig, _> =
-        toml::from_str("[[steps]]\nop = \"corrupt\"\ncorruption = \"fog\"\nlevel = \"light\"\n");
+        toml::from_str("[[steps]]\nop = \"corrupt\"\ncorruption = \"snow\"\nlevel = \"light\"\n");
     let err = Pipeline::new(bad.unwrap()).unwrap_err().to_string();
-    assert!(err.starts_with("steps[0] (corrupt): invalid corrupt.corruption = fog"), "{err}");
+    assert!(err.starts_with("steps[0] (corrupt): invalid corrupt.corruption = snow"), "{err}");
+}
+
+/// The soft response by an independent rule: midpoint sums over the echo range R' = R − ct/2
+/// (dt = 2 dR'/c) on 200,000 cells, instead of Simpson over t.
+fn response_by_range(alpha: f64, r: f64) -> f64 {
+    let (c, tau) = (299_792_458.0f64, 20e-9f64);
+    let n = 200_000;
+    let (lo, hi) = (r - c * tau, r);
+    let h = (hi - lo) / n as f64;
+    (0..n)
+        .map(|k| {
+            let rr = lo + (k as f64 + 0.5) * h;
+            if rr <= 0.9 {
+                return 0.0;
+            }
+            let t = 2.0 * (r - rr) / c;
+            let s = (std::f64::consts::PI * t / (2.0 * tau)).sin();
+            let xi = ((rr - 0.9) / 0.1).clamp(0.0, 1.0);
+            s * s * (-2.0 * alpha * rr).exp() * xi / (rr * rr) * 2.0 * h / c
+        })
+        .sum()
+}
+
+#[test]
+fn fog_response_matches_an_independent_integral_and_the_far_field_limit() {
+    for alpha in [0.0, 0.06] {
+        for r in [1.5, 3.0, 6.0, 25.0, 150.0] {
+            let ours = fog::soft_response(alpha, r);
+            let other = response_by_range(alpha, r);
+            assert!((ours - other).abs() <= 2e-3 * other, "alpha {alpha} r {r}: {ours:e} vs {other:e}");
+        }
+    }
+    // Far away the 6 m pulse sees ~constant 1/R²: the integral tends to τ_h / R² (∫ sin² = τ_h).
+    let r = 150.0;
+    assert!((fog::soft_response(0.0, r) * r * r / 20e-9 - 1.0).abs() < 0.05);
+    // Inside the crossover there is no fog echo.
+    assert_eq!(fog::soft_response(0.0, 0.8), 0.0);
+    // Simpson is exact for cubics on an odd sample count; 'avg' (even count) for lines.
+    let cubic: Vec<f64> = (0..9).map(|i| (i as f64 * 0.5).powi(3)).collect();
+    assert!((fog::simpson_avg(&cubic, 0.5) - 4.0f64.powi(4) / 4.0).abs() < 1e-12);
+    let line: Vec<f64> = (0..10).map(|i| 3.0 * i as f64 * 0.5 + 1.0).collect();
+    assert!((fog::simpson_avg(&line, 0.5) - (1.5 * 4.5 * 4.5 + 4.5)).abs() < 1e-12);
+}
+
+#[test]
+fn fog_table_is_a_running_peak_in_front_of_the_target() {
+    let t = fog::FogTable::build(0.03);
+    assert_eq!(t.distance.len(), 2001);
+    assert!(t.integral.windows(2).all(|w| w[1] >= w[0]), "the peak over R <= r0 can only grow");
+    assert!(t.distance.iter().zip(0..).all(|(&d, k)| d <= k as f64 / 10.0 + 1e-9), "the fog is in front");
+    let (d, i) = t.lookup(50.0);
+    assert!(d > 0.9 && d < 8.0 && i > 0.0, "peak a few metres out: {d} m, {i:e}");
+    assert_eq!(t.lookup(0.5), (0.0, 0.0));
+    assert_eq!(t.lookup(1e6), t.lookup(200.0));
+}
+
+#[test]
+fn fog_moves_the_points_whose_fog_echo_wins_and_attenuates_the_rest() {
+    let scan = synthetic(6, 4000);
+    let (alpha, seed) = (0.06, 5);
+    let apply = |beta| fog::apply(&scan, alpha, beta, seed, 21, false).unwrap();
+    let heavy = apply(fog::BETAS[2]);
+    let light = apply(fog::BETAS[0]);
+    let table = fog::FogTable::build(alpha);
+    let fogged = |out: &Scan| -> Vec<usize> {
+        (0..out.len()).filter(|&i| out.semantic.as_ref().unwrap()[i] == 21).collect()
+    };
+    let (h, l) = (fogged(&heavy), fogged(&light));
+    assert!(!h.is_empty() && h.len() > l.len(), "heavy {} light {}", h.len(), l.len());
+    assert!(l.iter().all(|i| h.contains(i)), "denser fog takes every point lighter fog took");
+    for i in 0..scan.len() {
+        let [x, y, z, inten] = scan.xyzi[i];
+        let r0 = ((x * x + y * y + z * z) as f64).sqrt();
+        let (d, integral) = table.lookup(r0);
+        let fog = integral * inten as f64 * r0 * r0 * fog::BETAS[2] / fog::BETA0;
+        let hard = inten as f64 * (-2.0 * alpha * r0).exp();
+        let p = heavy.xyzi[i];
+        assert_eq!(h.contains(&i), fog > hard, "point {i}");
+        if fog > hard {
+            assert!((p[3] as f64 - fog).abs() <= 1e-6 * fog.max(1.0));
+            // Range d · r0 / u with u in (r0 − 10, r0 + 10).
+            let r = ((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) as f64).sqrt();
+            if r0 > 10.5 {
+                assert!(
+                    r >= d * r0 / (r0 + 10.0) * 0.999 && r <= d * r0 / (r0 - 10.0) * 1.001,
+                    "point {i}: {r}"
+                );
+            }
+        } else {
+            assert_eq!(&p[..3], &scan.xyzi[i][..3]);
+            assert!((p[3] as f64 - hard).abs() <= 1e-6);
+        }
+    }
 }
