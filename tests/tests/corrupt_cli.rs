@@ -145,20 +145,16 @@ fn a_rerun_writes_nothing_and_bad_settings_are_one_line_errors() {
     assert!(err.contains("sequences/08"), "{err}");
 }
 
+/// `eval --robustness` of the fixture's model on its corrupted folders, as JSON.
+fn eval_robustness(f: &Fixture) -> Value {
+    let args = ["--checkpoint", s(&f.checkpoint), "--data", s(&f.root), "--sequences", "00"];
+    run_json(&[&["eval"][..], &args, &["--robustness", s(&f.corrupted)]].concat())
+}
+
 #[test]
 fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() {
     let f = fixture();
-    let v = run_json(&[
-        "eval",
-        "--checkpoint",
-        s(&f.checkpoint),
-        "--data",
-        s(&f.root),
-        "--sequences",
-        "00",
-        "--robustness",
-        s(&f.corrupted),
-    ]);
+    let v = eval_robustness(f);
     let r = &v["robustness"];
     let clean = r["clean_miou"].as_f64().unwrap();
     assert!((clean - 100.0 * v["points"]["miou_sk_api"].as_f64().unwrap()).abs() < 1e-9);
@@ -184,17 +180,7 @@ fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() 
         "moderate",
     ]);
     assert!(out.status.success(), "{}", text(&out).1);
-    let v = run_json(&[
-        "eval",
-        "--checkpoint",
-        s(&f.checkpoint),
-        "--data",
-        s(&f.root),
-        "--sequences",
-        "00",
-        "--robustness",
-        s(&f.corrupted),
-    ]);
+    let v = eval_robustness(f);
     let r = &v["robustness"];
     let m: Vec<f64> = ["light", "moderate", "heavy"]
         .iter()
