@@ -203,3 +203,26 @@ fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() 
     assert!((ct["rr"].as_f64().unwrap() - rr).abs() < 1e-9, "{ct} vs {rr}");
     fs::remove_dir_all(level_dir(f, "crosstalk", "moderate")).unwrap();
 }
+
+#[test]
+fn augment_runs_a_corruption_in_training_ids_and_draws_it() {
+    let f = fixture();
+    let dir = f.corrupted.parent().unwrap().join("augment");
+    fs::create_dir_all(&dir).unwrap();
+    let (bin, label) =
+        (f.root.join("sequences/00/velodyne/000000.bin"), f.root.join("sequences/00/labels/000000.label"));
+    let (out, png) = (dir.join("fog.bin"), dir.join("fog.png"));
+    let base = ["augment", "--input", s(&bin), "--labels", s(&label), "--out", s(&out)];
+    let v = run_json(&[&base[..], &["--op", "fog", "--level", "heavy", "--png", s(&png)]].concat());
+    assert_eq!(v["plan"]["corruption"], "fog");
+    assert_eq!(v["plan"]["beta"], 0.2);
+    assert_eq!(v["plan"]["label"], 19, "augment works in training ids: fog points become ignore (19)");
+    assert_eq!(v["points_in"], v["points_out"]);
+    let (w, h) = e2e::png_size(&fs::read(&png).unwrap());
+    assert!(w > 0 && h > 0);
+    let v = run_json(&[&base[..], &["--op", "incomplete_echo"]].concat());
+    assert_eq!(v["plan"]["classes"], serde_json::json!([[0], [1], [2], [3], [4]]));
+    assert_eq!(v["plan"]["ratio"], 0.85, "moderate by default");
+    let err = run_fails(&[&base[..], &["--op", "flip", "--level", "heavy"]].concat());
+    assert!(err.contains("--level does not apply to --op flip"), "{err}");
+}

@@ -208,15 +208,19 @@ pub struct Corrupt {
     pub level: Level,
     #[serde(default)]
     pub dataset: Robo3dSet,
+    /// The label of points moved into noise (fog, crosstalk); default Robo3D's raw id. A
+    /// trainer that maps raw ids to training ids before its pipeline sets its ignore id here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_label: Option<u32>,
+    /// Incomplete echo's vehicle classes as groups of labels; default Robo3D's raw-id groups
+    /// ([`Robo3dSet::vehicle_classes`]). In training ids (SemanticKITTI): `[[0], [1], [2], [3], [4]]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle_classes: Option<Vec<Vec<u32>>>,
 }
 
 impl Default for Corrupt {
     fn default() -> Self {
-        Self {
-            corruption: Corruption::BeamMissing,
-            level: Level::Moderate,
-            dataset: Robo3dSet::Semantickitti,
-        }
+        Self::new(Corruption::BeamMissing, Level::Moderate, Robo3dSet::Semantickitti)
     }
 }
 
@@ -277,7 +281,11 @@ impl Params {
 
 impl Corrupt {
     pub fn new(corruption: Corruption, level: Level, dataset: Robo3dSet) -> Self {
-        Self { corruption, level, dataset }
+        Self { corruption, level, dataset, noise_label: None, vehicle_classes: None }
+    }
+
+    fn noise_label(&self) -> u32 {
+        self.noise_label.unwrap_or_else(|| self.dataset.noise_label(self.corruption))
     }
 
     /// Refuses what this build cannot generate, naming it.
@@ -307,20 +315,20 @@ impl Transform for Corrupt {
                 seed: rng.random(),
                 count: (Params::crosstalk_fraction(set, level) * scan.len() as f64) as usize,
                 sigma: 3.0,
-                label: set.noise_label(Corruption::Crosstalk),
+                label: self.noise_label(),
             },
             Corruption::IncompleteEcho => CorruptPlan::IncompleteEcho {
                 seed: rng.random(),
                 ratio: Params::incomplete_echo_ratio(set, level),
                 min_points: 10,
-                classes: set.vehicle_classes(),
+                classes: self.vehicle_classes.clone().unwrap_or_else(|| set.vehicle_classes()),
             },
             Corruption::MotionBlur => motion_blur::sample(rng, Params::motion_blur_sigma(set, level)),
             Corruption::Fog => CorruptPlan::Fog {
                 alpha: fog::sample_alpha(rng),
                 beta: fog::BETAS[level.index()],
                 seed: rng.random(),
-                label: set.noise_label(Corruption::Fog),
+                label: self.noise_label(),
                 round_intensity: set == Robo3dSet::Nuscenes,
             },
             Corruption::WetGround | Corruption::Snow => unreachable!("refused by validate"),

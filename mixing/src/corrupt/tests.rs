@@ -355,3 +355,39 @@ fn fog_moves_the_points_whose_fog_echo_wins_and_attenuates_the_rest() {
         }
     }
 }
+
+#[test]
+fn a_pipeline_in_training_ids_sets_its_own_noise_label_and_vehicle_classes() {
+    use crate::pipeline::{Pipeline, PipelineConfig};
+    // Training ids (SemanticKITTI): 0 car .. 4 other-vehicle, 19 ignore.
+    let config: PipelineConfig = toml::from_str(
+        r#"
+        [[steps]]
+        op = "corrupt"
+        corruption = "crosstalk"
+        level = "heavy"
+        noise_label = 19
+
+        [[steps]]
+        op = "corrupt"
+        corruption = "incomplete_echo"
+        level = "heavy"
+        vehicle_classes = [[0], [1], [2], [3], [4]]
+        "#,
+    )
+    .unwrap();
+    let mut labels: Vec<u32> = vec![0; 400];
+    labels.extend([8; 600]); // road
+    let n = labels.len();
+    let scan = Scan::from_xyzi((0..n).map(|i| [10.0 + i as f32 * 0.01, 1.0, -1.0, 0.2]).collect())
+        .with_labels(labels, None)
+        .unwrap();
+    let none: &[Scan] = &[];
+    let (_, out) = Pipeline::new(config).unwrap().run(&mut rng(4), &scan, none).unwrap();
+    let s = out.semantic.unwrap();
+    assert_eq!(s.iter().filter(|&&l| l == 19).count(), 10, "crosstalk: 1 % of 1000, as ignore");
+    assert!(!s.contains(&23));
+    let cars = s.iter().filter(|&&l| l == 0).count();
+    assert!(cars < 40, "incomplete echo thinned the cars (training id 0): {cars} left");
+    assert!(s.iter().filter(|&&l| l == 8).count() >= 590, "roads kept");
+}

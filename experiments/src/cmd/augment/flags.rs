@@ -35,6 +35,22 @@ pub enum Op {
     /// FRNet's RangeInterpolation: fill empty range-image pixels from their neighbours.
     #[value(name = "range_interp", alias = "range-interp")]
     RangeInterp,
+    /// Robo3D fog (Hahner et al.): attenuate, and move points whose fog echo is stronger (--level).
+    Fog,
+    /// Robo3D beam missing: delete the points of beams drawn from the middle of the fan (--level).
+    #[value(name = "beam_missing", alias = "beam-missing")]
+    BeamMissing,
+    /// Robo3D cross-sensor: drop a fixed beam pattern, then every second point (--level).
+    #[value(name = "cross_sensor", alias = "cross-sensor")]
+    CrossSensor,
+    /// Robo3D crosstalk: move a share of the points by 3 m noise, label them ignore (--level).
+    Crosstalk,
+    /// Robo3D incomplete echo: delete most points of every vehicle class (--level).
+    #[value(name = "incomplete_echo", alias = "incomplete-echo")]
+    IncompleteEcho,
+    /// Robo3D motion blur: one global shift plus per-point jitter (--level).
+    #[value(name = "motion_blur", alias = "motion-blur")]
+    MotionBlur,
 }
 
 impl Op {
@@ -50,7 +66,27 @@ impl Op {
             Op::PolarMix => "polar_mix",
             Op::InstanceCopy => "instance_copy",
             Op::RangeInterp => "range_interp",
+            Op::Fog => "fog",
+            Op::BeamMissing => "beam_missing",
+            Op::CrossSensor => "cross_sensor",
+            Op::Crosstalk => "crosstalk",
+            Op::IncompleteEcho => "incomplete_echo",
+            Op::MotionBlur => "motion_blur",
         }
+    }
+
+    /// The Robo3D corruption this op runs, if it is one.
+    pub fn corruption(self) -> Option<mixing::Corruption> {
+        let c = match self {
+            Op::Fog => mixing::Corruption::Fog,
+            Op::BeamMissing => mixing::Corruption::BeamMissing,
+            Op::CrossSensor => mixing::Corruption::CrossSensor,
+            Op::Crosstalk => mixing::Corruption::Crosstalk,
+            Op::IncompleteEcho => mixing::Corruption::IncompleteEcho,
+            Op::MotionBlur => mixing::Corruption::MotionBlur,
+            _ => return None,
+        };
+        Some(c)
     }
 
     /// Whether the op mixes two scans (needs `--other`).
@@ -150,6 +186,15 @@ pub struct OpFlags {
     /// range_interp: let windows wrap across the 360° seam (the authors do not).
     #[arg(long, help_heading = "range_interp flags")]
     pub wrap_columns: bool,
+
+    /// fog, beam_missing, cross_sensor, crosstalk, incomplete_echo, motion_blur: Robo3D's
+    /// severity, light, moderate (default) or heavy.
+    #[arg(long, value_name = "LEVEL", value_parser = parse_level, help_heading = "Corruption flags")]
+    pub level: Option<mixing::Level>,
+}
+
+fn parse_level(s: &str) -> Result<mixing::Level, String> {
+    s.parse::<mixing::Level>().map_err(|e| e.to_string())
 }
 
 fn parse_direction(s: &str) -> Result<Direction, String> {
@@ -168,7 +213,8 @@ impl OpFlags {
     /// The flags given, each with the ops it applies to.
     fn given(&self) -> Vec<(&'static str, &'static [Op])> {
         use Op::*;
-        let all: [(&str, bool, &[Op]); 19] = [
+        let corruptions: &[Op] = &[Fog, BeamMissing, CrossSensor, Crosstalk, IncompleteEcho, MotionBlur];
+        let all: [(&str, bool, &[Op]); 20] = [
             ("--flip-x", self.flip_x.is_some(), &[Flip]),
             ("--flip-y", self.flip_y.is_some(), &[Flip]),
             ("--angle", self.angle.is_some(), &[Rotate]),
@@ -188,6 +234,7 @@ impl OpFlags {
             ("--threshold", self.threshold.is_some(), &[RangeInterp]),
             ("--min-valid", self.min_valid.is_some(), &[RangeInterp]),
             ("--wrap-columns", self.wrap_columns, &[RangeInterp]),
+            ("--level", self.level.is_some(), corruptions),
         ];
         all.into_iter().filter(|(_, set, _)| *set).map(|(f, _, ops)| (f, ops)).collect()
     }

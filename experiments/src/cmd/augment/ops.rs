@@ -1,4 +1,4 @@
-//! The ten operations of `augment`: how their flags narrow each operation's sampling config,
+//! The operations of `augment` (ten augmentations, six Robo3D corruptions): how their flags narrow each operation's sampling config,
 //! and one sample-or-replay step that yields the plan and the augmented scan.
 //!
 //! A flag narrows the config before sampling (`--direction vertical` → `vertical_p = 1`,
@@ -9,8 +9,8 @@
 use anyhow::{bail, Context, Result};
 use frnet::data::DatasetProfile;
 use mixing::{
-    Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Mixer, Paste, PolarMix,
-    RangeInterp, Rotate, Scale, Scan, Sector, Transform, Translate,
+    Corrupt, Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Level, Mixer, Paste,
+    PolarMix, RangeInterp, Robo3dSet, Rotate, Scale, Scan, Sector, Transform, Translate,
 };
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -167,8 +167,35 @@ pub fn execute(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: Option<&Scan>) -> Re
             let view = plan.grid;
             done((plan, scan), view)
         }
+        _ if op.corruption().is_some() => corrupt(op, f, s, a),
         _ => mix(op, f, s, a, b.expect("mixers get scan B")),
     }
+}
+
+/// A Robo3D corruption on training ids: its noise label is the dataset's ignore id and its
+/// vehicle classes are Robo3D's raw groups mapped through the label map.
+fn corrupt(op: Op, f: &OpFlags, s: &Setup, a: &Scan) -> Result<Outcome> {
+    let kind = s.profile.kind;
+    let set = if kind == frnet::data::DatasetKind::NuScenes {
+        Robo3dSet::Nuscenes
+    } else {
+        Robo3dSet::Semantickitti
+    };
+    let map = kind.label_map();
+    let mut t =
+        Corrupt::new(op.corruption().expect("a corruption op"), f.level.unwrap_or(Level::Moderate), set);
+    t.noise_label = Some(s.profile.ignore_index);
+    let mut classes: Vec<Vec<u32>> = Vec::new();
+    for group in set.vehicle_classes() {
+        let mut ids: Vec<u32> =
+            group.iter().map(|&r| map.to_train(r)).filter(|&id| id < map.ignore_index()).collect();
+        ids.dedup();
+        if !ids.is_empty() && !classes.contains(&ids) {
+            classes.push(ids);
+        }
+    }
+    t.vehicle_classes = Some(classes);
+    done(s.run(op, |r| t.sample(r, a), |_| {}, |p| t.apply(p, a))?, s.frustum_spec())
 }
 
 /// The four mixers.
