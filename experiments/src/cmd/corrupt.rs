@@ -19,6 +19,7 @@ use mixing::corrupt::{Corrupt, Corruption, Level, Robo3dSet};
 use mixing::{sample_rng, Scan, Transform};
 use serde::{Deserialize, Serialize};
 
+use super::eval::evenly_spaced;
 use super::require_positive;
 use crate::progress;
 
@@ -105,6 +106,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
                 scans: refs.len(),
             };
             prepare_level(&dir, &info, args.force)?;
+            Layout::create_dirs(&dir, set)?;
             let op = Corrupt::new(corruption, level, set);
             let salt = pair_salt(corruption, level);
             let mut out_refs = Vec::with_capacity(refs.len());
@@ -177,10 +179,7 @@ fn input_refs(input: &Path, set: Robo3dSet, max: Option<usize>) -> Result<Vec<Sc
     if let Some(r) = refs.iter().find(|r| r.labels.is_none()) {
         bail!("{}: no labels for this scan; Robo3D corrupts labelled validation scans", r.points.display());
     }
-    Ok(match max.filter(|&m| m < refs.len()) {
-        Some(m) => (0..m).map(|i| refs[i * refs.len() / m].clone()).collect(),
-        None => refs,
-    })
+    Ok(evenly_spaced(refs, max))
 }
 
 /// The scans of one KITTI-layout sequence folder (or of a Robo3D level folder), sorted.
@@ -240,12 +239,20 @@ impl Layout {
                 dir.join("lidarseg/v1.0-trainval").join(name(r.labels.as_deref().expect("checked"))?),
             ),
         };
-        for d in [points.parent(), labels.parent()].into_iter().flatten() {
-            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        Ok(Self { points, labels, plan: dir.join("plans").join(format!("{}.json", r.frame)) })
+    }
+
+    /// Creates a level folder's subfolders, once before its first scan.
+    fn create_dirs(dir: &Path, set: Robo3dSet) -> Result<()> {
+        let subs: &[&str] = match set {
+            Robo3dSet::Semantickitti => &["velodyne", "labels", "plans"],
+            Robo3dSet::Nuscenes => &["samples/LIDAR_TOP", "lidarseg/v1.0-trainval", "plans"],
+        };
+        for sub in subs {
+            let d = dir.join(sub);
+            std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
         }
-        let plans = dir.join("plans");
-        std::fs::create_dir_all(&plans).with_context(|| format!("creating {}", plans.display()))?;
-        Ok(Self { points, labels, plan: plans.join(format!("{}.json", r.frame)) })
+        Ok(())
     }
 
     fn scan_ref(&self, r: &ScanRef) -> ScanRef {

@@ -217,7 +217,7 @@ enum At {
 }
 
 /// Every `len / max`-th ref, as `ScanSet::open` spaces `max_val_scans`.
-fn evenly_spaced(refs: Vec<ScanRef>, max: Option<usize>) -> Vec<ScanRef> {
+pub(crate) fn evenly_spaced(refs: Vec<ScanRef>, max: Option<usize>) -> Vec<ScanRef> {
     match max.filter(|&m| m < refs.len()) {
         Some(m) => (0..m).map(|i| refs[i * refs.len() / m].clone()).collect(),
         None => refs,

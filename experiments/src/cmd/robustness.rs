@@ -14,6 +14,7 @@ use mixing::corrupt::{Corruption, Level, Robo3dSet};
 use serde_json::{json, Value};
 
 use super::corrupt::kitti_folder;
+use super::eval::evenly_spaced;
 use crate::progress;
 
 /// One level folder's score.
@@ -41,11 +42,7 @@ pub fn evaluate_levels(
                 continue;
             }
             let refs = level_refs(kind, &dir)?;
-            let refs = match max_scans.filter(|&m| m < refs.len()) {
-                Some(m) => (0..m).map(|i| refs[i * refs.len() / m].clone()).collect(),
-                None => refs,
-            };
-            let set = ScanSet::from_refs(kind, refs);
+            let set = ScanSet::from_refs(kind, evenly_spaced(refs, max_scans));
             let bar = progress::bar(set.len() as u64, &format!("{c} {l}"), quiet);
             let report = evaluate(predictor, &set, |done| bar.set_position(done as u64))
                 .with_context(|| format!("evaluating {}", dir.display()))?;

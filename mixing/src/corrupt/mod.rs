@@ -361,15 +361,6 @@ impl Transform for Corrupt {
 /// The points whose beam is not in `drop`, in scan order.
 fn keep_beams(scan: &Scan, rule: &BeamRule, drop: &[u32]) -> Result<Vec<usize>> {
     let ids = rule.beam_ids(scan)?;
-    let beams = ids
-        .iter()
-        .copied()
-        .max()
-        .map_or(0, |m| m as usize + 1)
-        .max(drop.iter().map(|&b| b as usize + 1).max().unwrap_or(0));
-    let mut dropped = vec![false; beams];
-    for &b in drop {
-        dropped[b as usize] = true;
-    }
-    Ok((0..scan.len()).filter(|&i| !dropped[ids[i] as usize]).collect())
+    let dropped: std::collections::HashSet<u32> = drop.iter().copied().collect();
+    Ok((0..scan.len()).filter(|&i| !dropped.contains(&ids[i])).collect())
 }

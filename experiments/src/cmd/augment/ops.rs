@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use frnet::data::DatasetProfile;
 use mixing::{
     Corrupt, Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Level, Mixer, Paste,
-    PolarMix, RangeInterp, Robo3dSet, Rotate, Scale, Scan, Sector, Transform, Translate,
+    PolarMix, RangeInterp, Rotate, Scale, Scan, Sector, Transform, Translate,
 };
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -176,11 +176,7 @@ pub fn execute(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: Option<&Scan>) -> Re
 /// vehicle classes are Robo3D's raw groups mapped through the label map.
 fn corrupt(op: Op, f: &OpFlags, s: &Setup, a: &Scan) -> Result<Outcome> {
     let kind = s.profile.kind;
-    let set = if kind == frnet::data::DatasetKind::NuScenes {
-        Robo3dSet::Nuscenes
-    } else {
-        Robo3dSet::Semantickitti
-    };
+    let set = crate::cmd::robustness::robo3d_set(kind);
     let map = kind.label_map();
     let mut t =
         Corrupt::new(op.corruption().expect("a corruption op"), f.level.unwrap_or(Level::Moderate), set);
