@@ -137,8 +137,8 @@ fn a_rerun_writes_nothing_and_bad_settings_are_one_line_errors() {
     let err = run_fails(&[&args[..], &["--levels", "heavy", "--seed", "7"]].concat());
     assert!(err.contains("other settings") && err.contains("--force"), "{err}");
     let err =
-        run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", "snow"]);
-    assert!(err.contains("snow") && err.contains("not implemented"), "{err}");
+        run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--corruptions", "snowfall"]);
+    assert!(err.contains("snowfall") && err.contains("wet_ground"), "{err}");
     let err = run_fails(&["corrupt", "--input", s(&input), "--out", s(&f.corrupted), "--levels", "severe"]);
     assert!(err.contains("severe"), "{err}");
     let err = run_fails(&["corrupt", "--input", s(&f.root), "--out", s(&f.corrupted)]);

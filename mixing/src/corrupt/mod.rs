@@ -13,9 +13,10 @@
 //! Deviations: the random draws are ChaCha8 streams from a plan's seed, not numpy's global
 //! seed 1205, so the distributions are Robo3D's but the particular noise is not; nuScenes'
 //! moderate / heavy crosstalk and motion blur are absent from Robo3D's code and are scaled here
-//! by KITTI's ratios (see [`Params`]). Fog follows Hahner et al.'s model with its lookup table
-//! built from the model's equation ([`fog`]). Snow and wet ground (physical models) are not
-//! implemented yet and are refused with an error naming them.
+//! by KITTI's ratios (see [`Params`]). The three physical models build what they need from
+//! their equations: fog (Hahner et al. 2021) its lookup table ([`fog`]), snow (Hahner et al.
+//! 2022) its snowflake discs ([`snow`]), wet ground (Bijelic) its laser-parameter fit from the
+//! scan's own ground ([`wet_ground`]); each module lists what it simplifies.
 
 mod beam_missing;
 mod beams;
@@ -23,9 +24,14 @@ mod cross_sensor;
 mod crosstalk;
 pub mod fog;
 mod incomplete_echo;
+mod laser;
 mod motion_blur;
+pub mod snow;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod weather_tests;
+pub mod wet_ground;
 
 use std::fmt;
 use std::str::FromStr;
@@ -79,10 +85,15 @@ impl Corruption {
         }
     }
 
-    /// Whether this build can generate it (snow's and wet ground's physical models are not
-    /// written yet).
+    /// Whether this build can generate it: all eight since snow and wet ground landed; kept
+    /// so that callers written against a partial build need no change.
     pub fn is_implemented(self) -> bool {
-        !matches!(self, Corruption::WetGround | Corruption::Snow)
+        true
+    }
+
+    /// The position in [`Corruption::ALL`] (Robo3D's table order).
+    pub fn index(self) -> usize {
+        self as usize
     }
 }
 
@@ -184,6 +195,25 @@ impl Robo3dSet {
         }
     }
 
+    /// Robo3D's ground classes for wet ground and snow's noise floor, raw ids: SemanticKITTI
+    /// lm 9–12 (road with lane-marking 60, parking, sidewalk, other-ground), nuScenes devkit
+    /// 11–13 (driveable surface, other flat, sidewalk).
+    pub fn ground_classes(self) -> Vec<u32> {
+        match self {
+            Robo3dSet::Semantickitti => vec![40, 60, 44, 48, 49],
+            Robo3dSet::Nuscenes => vec![24, 25, 26],
+        }
+    }
+
+    /// The full scale of the benchmark's stored intensity: KITTI remission in [0, 1], nuScenes
+    /// 0..255.
+    pub fn intensity_max(self) -> f32 {
+        match self {
+            Robo3dSet::Semantickitti => 1.0,
+            Robo3dSet::Nuscenes => 255.0,
+        }
+    }
+
     /// Robo3D's vehicle classes for incomplete echo, as groups of raw ids (one group per
     /// training class): SemanticKITTI lm 1–5 (car, bicycle, motorcycle, truck, other-vehicle,
     /// with their moving-* ids), nuScenes devkit classes 2–6, 9, 10 (bicycle, bus, car,
@@ -216,6 +246,10 @@ pub struct Corrupt {
     /// ([`Robo3dSet::vehicle_classes`]). In training ids (SemanticKITTI): `[[0], [1], [2], [3], [4]]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vehicle_classes: Option<Vec<Vec<u32>>>,
+    /// Wet ground's and snow's ground classes; default Robo3D's raw ids
+    /// ([`Robo3dSet::ground_classes`]). In training ids (SemanticKITTI): `[8, 9, 10, 11]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_classes: Option<Vec<u32>>,
 }
 
 impl Default for Corrupt {
@@ -243,6 +277,22 @@ pub enum CorruptPlan {
     /// Shift all points by `offset`, then jitter each by N(0, σ/10) in x, y and N(0, σ/20) in z,
     /// clipped to ±3σ.
     MotionBlur { offset: [f32; 3], seed: u64, sigma: f32 },
+    /// Hahner's snowfall: flakes from `(rate mm/h, velocity m/s, particle_seed)`, channel `c`
+    /// reading flake file `order[c]`; blocked beams take the strongest echo (snow points get
+    /// `label`), then points under the ground's noise floor are deleted.
+    Snow {
+        rate: f64,
+        velocity: f64,
+        particle_seed: u64,
+        order: Vec<u32>,
+        rule: BeamRule,
+        ground: Vec<u32>,
+        label: u32,
+        intensity_max: f32,
+    },
+    /// Bijelic's wet ground: a `water_m` film darkens the `ground` classes' returns, and those
+    /// under `noise_floor` times the fitted noise line are deleted.
+    WetGround { water_m: f64, noise_floor: f64, ground: Vec<u32>, intensity_max: f32, hist_lower: f64 },
 }
 
 /// Robo3D's per-severity parameters (light, moderate, heavy).
@@ -273,6 +323,14 @@ impl Params {
         [0.2, 0.25, 0.3][level.index()]
     }
 
+    /// Wet ground's noise floor: KITTI 0.3/0.3/0.7, nuScenes 0.2/0.3/0.7.
+    pub fn wet_ground_noise_floor(set: Robo3dSet, level: Level) -> f64 {
+        match set {
+            Robo3dSet::Semantickitti => [0.3, 0.3, 0.7][level.index()],
+            Robo3dSet::Nuscenes => [0.2, 0.3, 0.7][level.index()],
+        }
+    }
+
     /// Incomplete echo's share of each vehicle class deleted.
     pub fn incomplete_echo_ratio(_set: Robo3dSet, level: Level) -> f64 {
         [0.75, 0.85, 0.95][level.index()]
@@ -281,22 +339,42 @@ impl Params {
 
 impl Corrupt {
     pub fn new(corruption: Corruption, level: Level, dataset: Robo3dSet) -> Self {
-        Self { corruption, level, dataset, noise_label: None, vehicle_classes: None }
+        Self { corruption, level, dataset, noise_label: None, vehicle_classes: None, ground_classes: None }
+    }
+
+    /// The same corruption on scans whose labels were mapped by `to_train` (a raw → training
+    /// id map) with `ignore` as its ignore id: noise points labelled ignore, the class groups
+    /// mapped (ids mapped to ignore dropped, empty or repeated groups removed).
+    pub fn in_training_ids(mut self, to_train: impl Fn(u32) -> u32, ignore: u32) -> Self {
+        self.noise_label = Some(ignore);
+        let mut classes: Vec<Vec<u32>> = Vec::new();
+        for group in self.dataset.vehicle_classes() {
+            let mut ids: Vec<u32> = group.iter().map(|&r| to_train(r)).filter(|&id| id != ignore).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            if !ids.is_empty() && !classes.contains(&ids) {
+                classes.push(ids);
+            }
+        }
+        self.vehicle_classes = Some(classes);
+        let mut ground: Vec<u32> =
+            self.dataset.ground_classes().into_iter().map(to_train).filter(|&id| id != ignore).collect();
+        ground.sort_unstable();
+        ground.dedup();
+        self.ground_classes = Some(ground);
+        self
+    }
+
+    fn ground_classes(&self) -> Vec<u32> {
+        self.ground_classes.clone().unwrap_or_else(|| self.dataset.ground_classes())
     }
 
     fn noise_label(&self) -> u32 {
         self.noise_label.unwrap_or_else(|| self.dataset.noise_label(self.corruption))
     }
 
-    /// Refuses what this build cannot generate, naming it.
+    /// Nothing to refuse since all eight are implemented; kept for callers that check first.
     pub fn validate(&self) -> Result<()> {
-        if !self.corruption.is_implemented() {
-            return Err(Error::Invalid {
-                key: "corrupt.corruption",
-                value: self.corruption.name().into(),
-                reason: "the physical weather models of snow and wet_ground are not implemented yet",
-            });
-        }
         Ok(())
     }
 }
@@ -331,7 +409,36 @@ impl Transform for Corrupt {
                 label: self.noise_label(),
                 round_intensity: set == Robo3dSet::Nuscenes,
             },
-            Corruption::WetGround | Corruption::Snow => unreachable!("refused by validate"),
+            Corruption::Snow => {
+                let (rate, velocity) = snow::RATES[level.index()];
+                let mut order: Vec<u32> = (0..snow::FILES as u32).collect();
+                rand::seq::SliceRandom::shuffle(order.as_mut_slice(), rng);
+                let rule = if scan.extra_names.iter().any(|n| n == "ring") {
+                    BeamRule::Ring
+                } else {
+                    BeamRule::ElevationRow { grid: set.beam_grid() }
+                };
+                CorruptPlan::Snow {
+                    rate,
+                    velocity,
+                    particle_seed: snow::PARTICLE_SEED,
+                    order,
+                    rule,
+                    ground: self.ground_classes(),
+                    label: self.noise_label(),
+                    intensity_max: set.intensity_max(),
+                }
+            }
+            Corruption::WetGround => CorruptPlan::WetGround {
+                water_m: wet_ground::WATER_M[level.index()],
+                noise_floor: Params::wet_ground_noise_floor(set, level),
+                ground: self.ground_classes(),
+                intensity_max: set.intensity_max(),
+                hist_lower: match set {
+                    Robo3dSet::Semantickitti => 5.0,
+                    Robo3dSet::Nuscenes => 0.0,
+                },
+            },
         })
     }
 
@@ -353,6 +460,29 @@ impl Transform for Corrupt {
             }
             CorruptPlan::MotionBlur { offset, seed, sigma } => {
                 motion_blur::apply(scan, *offset, *seed, *sigma)
+            }
+            CorruptPlan::Snow {
+                rate,
+                velocity,
+                particle_seed,
+                order,
+                rule,
+                ground,
+                label,
+                intensity_max,
+            } => snow::apply(
+                scan,
+                *rate,
+                *velocity,
+                *particle_seed,
+                order,
+                rule,
+                ground,
+                *label,
+                *intensity_max,
+            ),
+            CorruptPlan::WetGround { water_m, noise_floor, ground, intensity_max, hist_lower } => {
+                wet_ground::apply(scan, *water_m, *noise_floor, ground, *intensity_max, *hist_lower)
             }
         }
     }

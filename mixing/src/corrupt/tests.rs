@@ -175,7 +175,7 @@ fn motion_blur_shifts_every_point_by_one_offset_plus_small_jitter() {
 #[test]
 fn plans_replay_byte_identically_from_json_with_a_default_instance() {
     let scan = native_order(64, 40);
-    for c in Corruption::ALL.into_iter().filter(|c| c.is_implemented()) {
+    for c in Corruption::ALL {
         for level in Level::ALL {
             let (plan, out) = run(c, level, Robo3dSet::Semantickitti, &scan, 21);
             let back: CorruptPlan = serde_json::from_str(&serde_json::to_string(&plan).unwrap()).unwrap();
@@ -188,14 +188,7 @@ fn plans_replay_byte_identically_from_json_with_a_default_instance() {
 }
 
 #[test]
-fn weather_models_are_refused_by_name_until_they_exist() {
-    for c in [Corruption::Snow, Corruption::WetGround] {
-        let err = Corrupt::new(c, Level::Light, Robo3dSet::Semantickitti)
-            .run(&mut rng(0), &native_order(4, 4))
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains(c.name()) && err.contains("not implemented"), "{err}");
-    }
+fn corruption_and_level_names_parse_and_bad_names_are_one_line_errors() {
     assert_eq!("cross_sensor".parse::<Corruption>().unwrap(), Corruption::CrossSensor);
     assert!("fogg".parse::<Corruption>().unwrap_err().to_string().contains("fogg"));
     assert_eq!("heavy".parse::<Level>().unwrap(), Level::Heavy);
@@ -258,9 +251,9 @@ fn a_corruption_is_a_pipeline_step_whose_plan_replays_from_toml() {
     assert_eq!(back.replay(&scan, none).unwrap(), out);
 
     let bad: Result<PipelineConfig, _> =
-        toml::from_str("[[steps]]\nop = \"corrupt\"\ncorruption = \"snow\"\nlevel = \"light\"\n");
-    let err = Pipeline::new(bad.unwrap()).unwrap_err().to_string();
-    assert!(err.starts_with("steps[0] (corrupt): invalid corrupt.corruption = snow"), "{err}");
+        toml::from_str("[[steps]]\nop = \"corrupt\"\ncorruption = \"snowy\"\nlevel = \"light\"\n");
+    let err = bad.unwrap_err().to_string();
+    assert!(err.contains("snowy"), "{err}");
 }
 
 /// The soft response by an independent rule: midpoint sums over the echo range R' = R − ct/2

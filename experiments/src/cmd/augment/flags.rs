@@ -37,6 +37,11 @@ pub enum Op {
     RangeInterp,
     /// Robo3D fog (Hahner et al.): attenuate, and move points whose fog echo is stronger (--level).
     Fog,
+    /// Robo3D wet ground (Bijelic): darken the ground's returns, delete those under the noise floor (--level).
+    #[value(name = "wet_ground", alias = "wet-ground")]
+    WetGround,
+    /// Robo3D snow (Hahner et al.): snowflakes block beams, echo as ignore points; weak returns deleted (--level).
+    Snow,
     /// Robo3D beam missing: delete the points of beams drawn from the middle of the fan (--level).
     #[value(name = "beam_missing", alias = "beam-missing")]
     BeamMissing,
@@ -67,6 +72,8 @@ impl Op {
             Op::InstanceCopy => "instance_copy",
             Op::RangeInterp => "range_interp",
             Op::Fog => "fog",
+            Op::WetGround => "wet_ground",
+            Op::Snow => "snow",
             Op::BeamMissing => "beam_missing",
             Op::CrossSensor => "cross_sensor",
             Op::Crosstalk => "crosstalk",
@@ -79,6 +86,8 @@ impl Op {
     pub fn corruption(self) -> Option<mixing::Corruption> {
         let c = match self {
             Op::Fog => mixing::Corruption::Fog,
+            Op::WetGround => mixing::Corruption::WetGround,
+            Op::Snow => mixing::Corruption::Snow,
             Op::BeamMissing => mixing::Corruption::BeamMissing,
             Op::CrossSensor => mixing::Corruption::CrossSensor,
             Op::Crosstalk => mixing::Corruption::Crosstalk,
@@ -213,7 +222,8 @@ impl OpFlags {
     /// The flags given, each with the ops it applies to.
     fn given(&self) -> Vec<(&'static str, &'static [Op])> {
         use Op::*;
-        let corruptions: &[Op] = &[Fog, BeamMissing, CrossSensor, Crosstalk, IncompleteEcho, MotionBlur];
+        let corruptions: &[Op] =
+            &[Fog, WetGround, Snow, BeamMissing, CrossSensor, Crosstalk, IncompleteEcho, MotionBlur];
         let all: [(&str, bool, &[Op]); 20] = [
             ("--flip-x", self.flip_x.is_some(), &[Flip]),
             ("--flip-y", self.flip_y.is_some(), &[Flip]),
