@@ -129,6 +129,8 @@ fn every_shipped_grid_has_a_smoke_test() {
         "ablation_mixing.toml",
         "pilot_knn.toml",
         "benchmark_sup.toml",
+        // Its smoke run, cut to two corruptions, is robustness_grid_cli's.
+        "robustness.toml",
         // A supervised `experiments train` file, not a grid (train_cli tests cover it).
         "synth_frnet_cpu.toml",
     ];

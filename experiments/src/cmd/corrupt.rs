@@ -108,7 +108,7 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
             prepare_level(&dir, &info, args.force)?;
             Layout::create_dirs(&dir, set)?;
             let op = Corrupt::new(corruption, level, set);
-            let salt = pair_salt(corruption, level);
+            let salt = frnet::eval::corrupted::draw_salt(corruption, level);
             let mut out_refs = Vec::with_capacity(refs.len());
             for (i, r) in refs.iter().enumerate() {
                 let layout = Layout::new(&dir, set, r)?;
@@ -154,12 +154,6 @@ fn parse_list<T: std::str::FromStr<Err = mixing::Error>>(
         return Ok(default());
     }
     given.iter().map(|s| s.trim().parse::<T>().with_context(|| flag.to_string())).collect()
-}
-
-/// A distinct draw stream per (corruption, level): the golden-ratio constant spreads the bits.
-fn pair_salt(c: Corruption, l: Level) -> u64 {
-    let i = Corruption::ALL.iter().position(|&x| x == c).unwrap_or(0) as u64 * 3 + l as u64 + 1;
-    i.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
 /// The clean scans, labelled, evenly thinned to `max`.

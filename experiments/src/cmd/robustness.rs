@@ -74,11 +74,7 @@ fn level_refs(kind: DatasetKind, dir: &Path) -> Result<Vec<ScanRef>> {
 
 /// Robo3D's benchmark of a dataset kind.
 pub fn robo3d_set(kind: DatasetKind) -> Robo3dSet {
-    if kind == DatasetKind::NuScenes {
-        Robo3dSet::Nuscenes
-    } else {
-        Robo3dSet::Semantickitti
-    }
+    frnet::eval::corrupted::robo3d_set(kind)
 }
 
 /// CE / RR of the corruptions with all three levels scored.

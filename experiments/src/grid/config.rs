@@ -10,13 +10,15 @@ use frnet::train::{AugmentConfig, DatasetSpec, EvalConfig, LoopConfig, LossConfi
 use semi::{SemiConfig, SemiRunConfig};
 use serde::{Deserialize, Serialize};
 
+use super::robustness::RobustnessSpec;
+
 /// The metrics a table can show (fractions in result files, % in tables).
 pub const METRICS: [&str; 6] = ["miou", "miou_sk_api", "macc", "oacc", "miou_2d", "miou_nearest"];
 
-/// The keys a grid file has beyond a run file: these six typed here, and `grid`, `scales`,
+/// The keys a grid file has beyond a run file: these seven typed here, and `grid`, `scales`,
 /// `variants`, which the resolver consumes.
-pub const GRID_KEYS: [&str; 9] =
-    ["title", "scale", "seeds", "extra_eval", "table", "slurm", "grid", "scales", "variants"];
+pub const GRID_KEYS: [&str; 10] =
+    ["title", "scale", "seeds", "extra_eval", "table", "slurm", "robustness", "grid", "scales", "variants"];
 
 fn default_scale() -> String {
     "cpu".into()
@@ -42,6 +44,8 @@ struct GridKeys {
     table: TableSpec,
     #[serde(default)]
     slurm: SlurmSpec,
+    #[serde(default)]
+    robustness: Option<RobustnessSpec>,
 }
 
 /// One cell's document, typed: the grid's keys and the cell's run file.
@@ -55,6 +59,8 @@ pub struct RunConfig {
     pub table: TableSpec,
     /// The cell's resources as a cluster job (`run --slurm`).
     pub slurm: SlurmSpec,
+    /// `[robustness]`: its evaluations are already in `extra_eval`; the summary's tables.
+    pub robustness: Option<RobustnessSpec>,
     /// What `experiments train` would read: the cell's run (its `loop.seed` is set per seed).
     pub run: SemiRunConfig,
 }
@@ -77,6 +83,7 @@ impl RunConfig {
             extra_eval: g.extra_eval,
             table: g.table,
             slurm: g.slurm,
+            robustness: g.robustness,
             run,
         })
     }
@@ -114,6 +121,7 @@ pub struct FileKeys {
     extra_eval: Option<BTreeMap<String, EvalConfig>>,
     table: Option<TableSpec>,
     slurm: Option<SlurmSpec>,
+    robustness: Option<RobustnessSpec>,
     grid: Option<toml::Value>,
     scales: Option<toml::Value>,
     variants: Option<toml::Value>,

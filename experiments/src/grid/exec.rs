@@ -50,6 +50,9 @@ pub trait Executor {
     fn validate(&self, cell: &Cell) -> Result<(), String> {
         let run = semi_run_config(&cell.cfg, 0, PathBuf::new()).resolved().map_err(|e| e.to_string())?;
         run.validate().map_err(|e| e.to_string())?;
+        for (name, eval) in &cell.cfg.extra_eval {
+            eval.validate(&format!("extra_eval.{name}")).map_err(|e| e.to_string())?;
+        }
         run.semi.unwrap_or_default().validate().map_err(|e| e.to_string())
     }
 
@@ -211,10 +214,12 @@ fn extra_evals(sr: &SemiRun, cfg: &RunConfig, names: &[String]) -> Result<Vec<(S
     let classes = sr.train_loop.eval_spec().classes;
     let classes: Vec<&str> = classes.iter().map(String::as_str).collect();
     let val = sr.train_loop.val_set().ok_or("the run has no validation split")?;
+    // A corruption follows the run's sensor (a synthetic nuscenes32 reads as KITTI).
+    let set = cfg.run.dataset.robo3d_set();
     let mut out = Vec::new();
     for name in names {
         let eval = cfg.extra_eval.get(name).ok_or_else(|| format!("extra_eval.{name}: not in the file"))?;
-        let p = sr.train_loop.predictor(sr.eval_model(), *eval);
+        let p = sr.train_loop.predictor(sr.eval_model(), eval.with_robo3d_set(set));
         let r = evaluate(&p, val, |_| {}).map_err(|e| format!("extra_eval.{name}: {e}"))?;
         out.push((name.clone(), Metrics::of(&r, &classes)));
     }

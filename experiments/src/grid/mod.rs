@@ -13,6 +13,7 @@
 //! - [`exec`]: the executor trait and the real one (mean teacher);
 //! - [`results`]: `result.json`, `results.jsonl`, resume;
 //! - [`summary`]: `summary.md`, `summary.csv`; [`plots`]: the PNG charts;
+//! - [`robustness`]: `[robustness]`'s corrupted evaluations; [`robustness_table`]: their tables;
 //! - [`runner`]: the loop, the dry run and `report`; [`slurm`]: job-array scripts.
 
 pub mod config;
@@ -24,6 +25,10 @@ pub mod paired;
 pub mod plan;
 pub mod plots;
 pub mod results;
+pub mod robustness;
+pub mod robustness_table;
+#[cfg(test)]
+mod robustness_tests;
 pub mod runner;
 pub mod slurm;
 pub mod summary;

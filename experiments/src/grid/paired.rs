@@ -40,10 +40,9 @@ fn axis_position(summary: &Summary, key: &str) -> Option<usize> {
     first.axes.iter().position(|(p, _)| p == key || short(p) == key)
 }
 
-/// Every cell's comparison under evaluation `eval` (`main` or an extra one's name; `None` for
-/// a reference itself, or with no common seed), in cell order; empty without `table.compare`.
-pub fn paired(summary: &Summary, eval: &str) -> Vec<Option<Paired>> {
-    let Some(compare) = summary.table.compare else { return Vec::new() };
+/// Each cell's reference along the first row axis under `compare` (index into
+/// `Summary::cells`), in cell order; `None` for a reference itself, or without a row axis.
+pub fn references(summary: &Summary, compare: Compare) -> Vec<Option<usize>> {
     let keys: Vec<(String, String)> = summary
         .cells
         .first()
@@ -62,6 +61,31 @@ pub fn paired(summary: &Summary, eval: &str) -> Vec<Option<Paired>> {
             }
         }
     }
+    summary
+        .cells
+        .iter()
+        .map(|cell| {
+            let own = &cell.axes.get(pos)?.1;
+            let at = values.iter().position(|v| *v == own)?;
+            let want = match compare {
+                Compare::First if at > 0 => values[0],
+                Compare::Previous if at > 0 => values[at - 1],
+                _ => return None,
+            };
+            summary.cells.iter().position(|r| {
+                r.axes.iter().enumerate().all(|(i, (p, v))| {
+                    let (q, w) = &cell.axes[i];
+                    p == q && if i == pos { v == want } else { v == w }
+                })
+            })
+        })
+        .collect()
+}
+
+/// Every cell's comparison under evaluation `eval` (`main` or an extra one's name; `None` for
+/// a reference itself, or with no common seed), in cell order; empty without `table.compare`.
+pub fn paired(summary: &Summary, eval: &str) -> Vec<Option<Paired>> {
+    let Some(compare) = summary.table.compare else { return Vec::new() };
     let metric = &summary.table.metric;
     let by_seed = |cell: &CellInfo| -> Vec<(u64, f64)> {
         let mut v: Vec<(u64, f64)> = summary
@@ -76,20 +100,9 @@ pub fn paired(summary: &Summary, eval: &str) -> Vec<Option<Paired>> {
     summary
         .cells
         .iter()
-        .map(|cell| {
-            let own = &cell.axes.get(pos)?.1;
-            let at = values.iter().position(|v| *v == own)?;
-            let want = match compare {
-                Compare::First if at > 0 => values[0],
-                Compare::Previous if at > 0 => values[at - 1],
-                _ => return None,
-            };
-            let reference = summary.cells.iter().position(|r| {
-                r.axes.iter().enumerate().all(|(i, (p, v))| {
-                    let (q, w) = &cell.axes[i];
-                    p == q && if i == pos { v == want } else { v == w }
-                })
-            })?;
+        .zip(references(summary, compare))
+        .map(|(cell, reference)| {
+            let reference = reference?;
             let theirs = by_seed(&summary.cells[reference]);
             let diffs: Vec<(u64, f64)> = by_seed(cell)
                 .into_iter()

@@ -203,6 +203,7 @@ pub fn resolve(src: &str, origin: &str, sets: &[String], out: Option<&Path>) -> 
             apply(&mut doc, &picked)?;
             overrides.extend(picked);
         }
+        super::robustness::expand(&mut doc).map_err(|e| format!("{origin}: {e} (cell {name})"))?;
         merge_extra_eval(&mut doc);
         let cfg = typed(src, origin, &doc, &overrides).map_err(|e| format!("{e} (cell {name})"))?;
         cells.push(Cell { index, name, axes: cell_axes, doc, cfg });

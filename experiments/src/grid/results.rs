@@ -204,8 +204,8 @@ pub fn read_result(path: &Path) -> Option<ResultRecord> {
 }
 
 /// The keys of a config that only shape the presentation or the place of a run: changing them
-/// does not invalidate finished results.
-const PRESENTATION: [&str; 6] = ["title", "table", "output", "seeds", "scale", "slurm"];
+/// does not invalidate finished results (`robustness` acts through the `extra_eval`s it writes).
+const PRESENTATION: [&str; 7] = ["title", "table", "output", "seeds", "scale", "slurm", "robustness"];
 
 /// The extra evaluations score the final checkpoint and leave training alone: a change there
 /// re-scores a finished result (see [`stale_evals`]) instead of invalidating it.

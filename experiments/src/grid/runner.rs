@@ -239,7 +239,7 @@ fn collect(plan: &Plan) -> Result<Vec<ResultRecord>, String> {
                 let mut r = current_evals(r, &now);
                 // Presentation keys follow the current file, so `report` shows the same table.
                 if let (Some(o), Some(now)) = (r.config.as_object_mut(), now.as_object()) {
-                    for k in ["title", "table"] {
+                    for k in ["title", "table", "robustness"] {
                         match now.get(k) {
                             Some(v) => o.insert(k.to_string(), v.clone()),
                             None => o.remove(k),
@@ -267,6 +267,7 @@ fn summarise_plan(
         cells: plan.cells.iter().map(info).collect(),
         records,
         note: note(&first.scale, &steps, &first.seeds, unix_now()),
+        robustness: first.robustness.clone(),
     };
     let mut files = vec![jsonl];
     files.extend(summary.write(out)?);
@@ -613,6 +614,12 @@ fn summarise(dir: &Path, mut records: Vec<ResultRecord>) -> Result<(String, Vec<
         Some(t) => serde_json::from_value(t.clone()).map_err(|e| format!("{}: table: {e}", dir.display()))?,
         None => Default::default(),
     };
+    let robustness = match config.get("robustness") {
+        Some(t) => Some(
+            serde_json::from_value(t.clone()).map_err(|e| format!("{}: robustness: {e}", dir.display()))?,
+        ),
+        None => None,
+    };
     let title = config.get("title").and_then(|t| t.as_str()).unwrap_or_default().to_string();
     let scale = config.get("scale").and_then(|t| t.as_str()).unwrap_or("cpu").to_string();
     let steps: Vec<u64> = records.iter().map(|r| r.steps).collect();
@@ -620,8 +627,8 @@ fn summarise(dir: &Path, mut records: Vec<ResultRecord>) -> Result<(String, Vec<
     seeds.sort_unstable();
     seeds.dedup();
     let stamp = last.map_or(unix_now(), |r| r.finished_at);
-    let summary =
-        Summary { title, table, cells, records: &records, note: note(&scale, &steps, &seeds, stamp) };
+    let note = note(&scale, &steps, &seeds, stamp);
+    let summary = Summary { title, table, cells, records: &records, note, robustness };
     let files = summary.write(dir)?;
     Ok((summary.table_md()?, files))
 }

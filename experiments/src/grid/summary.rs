@@ -9,6 +9,8 @@ use super::config::{TableSpec, METRICS};
 use super::paired::{paired, paired_md, Paired};
 use super::plan::value_text;
 use super::results::ResultRecord;
+use super::robustness::{parse_eval_name, RobustnessSpec};
+use super::robustness_table::{robustness_csv, robustness_md};
 
 /// A cell as the summary sees it.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,6 +31,8 @@ pub struct Summary<'a> {
     pub records: &'a [ResultRecord],
     /// The footnote under the table (scale, steps, seeds, date).
     pub note: String,
+    /// `[robustness]`: the robustness tables and `robustness.csv`.
+    pub robustness: Option<RobustnessSpec>,
 }
 
 /// Mean and sample standard deviation (n − 1; `None` for one value).
@@ -50,7 +54,7 @@ fn pct(v: &[f64]) -> String {
     }
 }
 
-fn metric_label(m: &str) -> &str {
+pub(super) fn metric_label(m: &str) -> &str {
     match m {
         "miou" => "mIoU",
         "miou_sk_api" => "mIoU (SK-API)",
@@ -71,7 +75,7 @@ enum Coord {
 }
 
 impl Summary<'_> {
-    fn axis_keys(&self) -> Vec<(String, String)> {
+    pub(super) fn axis_keys(&self) -> Vec<(String, String)> {
         let paths: Vec<String> =
             self.cells.first().map(|c| c.axes.iter().map(|(p, _)| p.clone()).collect()).unwrap_or_default();
         let last = |p: &str| p.rsplit('.').next().unwrap_or(p).to_string();
@@ -249,7 +253,14 @@ impl Summary<'_> {
             md.push_str("* the paired difference against the reference row exceeds its spread (below).\n");
         }
         for e in self.eval_names() {
+            // A corruption's paired differences are its CE's business, in the robustness table.
+            if self.robustness.is_some() && parse_eval_name(&e).is_some() {
+                continue;
+            }
             md.push_str(&paired_md(self, &e, &paired(self, &e), |c| self.cell_label(c)));
+        }
+        if let Some(spec) = &self.robustness {
+            md.push_str(&robustness_md(self, spec));
         }
         if self.table.per_class {
             md.push_str(&format!("\n## Per-class IoU (%)\n\n{}", self.per_class_md()));
@@ -358,12 +369,17 @@ impl Summary<'_> {
         let seeds = out.join("seeds.csv");
         atomic_write(&seeds, self.seeds_csv().as_bytes()).map_err(|e| e.to_string())?;
         let mut paths = vec![md, csv, seeds];
+        if let Some(spec) = &self.robustness {
+            let path = out.join("robustness.csv");
+            atomic_write(&path, robustness_csv(self, spec).as_bytes()).map_err(|e| e.to_string())?;
+            paths.push(path);
+        }
         paths.extend(super::plots::write_plots(out, self)?);
         Ok(paths)
     }
 }
 
-fn csv_line(fields: &[String]) -> String {
+pub(super) fn csv_line(fields: &[String]) -> String {
     let q = |f: &String| {
         if f.contains([',', '"', '\n']) {
             format!("\"{}\"", f.replace('"', "\"\""))

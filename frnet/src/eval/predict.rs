@@ -224,7 +224,8 @@ pub const EVAL_SUBSAMPLE: u64 = 0x0e7a_15ab_5a3b;
 /// `i` drawn from stream `(seed ^ EVAL_SUBSAMPLE, i)` as training draws its budget: a model
 /// trained under `dataset.max_points` then meets the density it learned on. The budget cuts
 /// the scan before test-time RangeInterpolation (`input`) or after it (`output`, with the
-/// created points); only the measured points among those kept are scored.
+/// created points); only the measured points among those kept are scored. With
+/// `eval.corrupt`, scan `i` is corrupted first ([`crate::eval::EvalCorrupt::apply`]).
 pub fn evaluate_subsampled(
     p: &Predictor,
     set: &ScanSet,
@@ -238,7 +239,11 @@ pub fn evaluate_subsampled(
     let (mut nearest, mut pixels) = (None::<ConfusionMatrix>, None::<ConfusionMatrix>);
     for i in 0..set.len() {
         let (stream, k) = (seed ^ EVAL_SUBSAMPLE, i as u64);
-        let scan = subsample(set.load_scan(i)?, budget.input(), stream, k);
+        let mut scan = set.load_scan(i)?;
+        if let Some(c) = &p.eval.corrupt {
+            scan = c.apply(set.kind, k, &scan)?;
+        }
+        let scan = subsample(scan, budget.input(), stream, k);
         let input = subsample(p.interpolate(&scan)?, budget.output(), stream, k);
         let labels =
             input.semantic.as_ref().ok_or_else(|| EvalError::NoLabels(set.refs[i].points.clone()))?;

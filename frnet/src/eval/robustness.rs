@@ -65,7 +65,7 @@ impl Baseline {
 
     /// The baseline's mIoU of one corruption at one level, where published.
     pub fn level(&self, c: Corruption, l: Level) -> Option<f64> {
-        self.levels.map(|t| t[index(c)][l as usize])
+        self.levels.map(|t| t[c.index()][l as usize])
     }
 }
 
@@ -87,29 +87,36 @@ pub struct RobustnessScore {
     pub mrr: Option<f64>,
 }
 
+/// CE of one corruption (a fraction): `Σ_l (100 − mIoU_l) / Σ_l (100 − baseline_l)` over the
+/// levels scored, mIoU in %; `baseline` is any model's mIoUs at the same levels (Robo3D's
+/// MinkUNet-18, or a grid's reference row on data where Robo3D's numbers mean nothing).
+pub fn corruption_error(miou: &[f64], baseline: &[f64]) -> f64 {
+    debug_assert_eq!(miou.len(), baseline.len(), "the same levels");
+    let err = |v: &[f64]| v.iter().map(|m| 100.0 - m).sum::<f64>();
+    err(miou) / err(baseline)
+}
+
+/// RR of one corruption (a fraction): `Σ_l mIoU_l / (L · clean)` over the L levels scored.
+pub fn resilience_rate(miou: &[f64], clean: f64) -> f64 {
+    miou.iter().sum::<f64>() / (miou.len() as f64 * clean)
+}
+
 /// Scores a model from its clean mIoU and its per-level mIoUs (`%`, light/moderate/heavy) of
 /// some corruptions; mCE and mRR need all eight, as Robo3D's means run over N = 8.
 pub fn score(baseline: &Baseline, clean: f64, per: &[(Corruption, [f64; 3])]) -> RobustnessScore {
     let per: Vec<CorruptionScore> = per
         .iter()
-        .map(|&(corruption, miou)| {
-            let err: f64 = miou.iter().map(|m| 100.0 - m).sum();
-            let base_err = 3.0 * (100.0 - baseline.mean[index(corruption)]);
-            CorruptionScore {
-                corruption,
-                miou,
-                ce: err / base_err,
-                rr: miou.iter().sum::<f64>() / (3.0 * clean),
-            }
+        .map(|&(corruption, miou)| CorruptionScore {
+            corruption,
+            miou,
+            // Robo3D publishes level averages; three levels at the average have its sums.
+            ce: corruption_error(&miou, &[baseline.mean[corruption.index()]; 3]),
+            rr: resilience_rate(&miou, clean),
         })
         .collect();
     let complete = Corruption::ALL.iter().all(|c| per.iter().any(|s| s.corruption == *c)) && per.len() == 8;
     let mean = |f: fn(&CorruptionScore) -> f64| complete.then(|| per.iter().map(f).sum::<f64>() / 8.0);
     RobustnessScore { clean, mce: mean(|s| s.ce), mrr: mean(|s| s.rr), per }
-}
-
-fn index(c: Corruption) -> usize {
-    Corruption::ALL.iter().position(|&x| x == c).expect("ALL lists every corruption")
 }
 
 #[cfg(test)]
@@ -152,5 +159,15 @@ mod tests {
         // Fewer than eight corruptions: per-corruption scores, no means.
         let part = score(&base, 60.0, &per[..3]);
         assert_eq!((part.per.len(), part.mce, part.mrr), (3, None, None));
+    }
+
+    #[test]
+    fn ce_and_rr_against_any_baseline_over_the_levels_scored() {
+        // One level: (100 − 40) / (100 − 50); RR 40 / 50.
+        assert!((corruption_error(&[40.0], &[50.0]) - 1.2).abs() < 1e-12);
+        assert!((resilience_rate(&[40.0], 50.0) - 0.8).abs() < 1e-12);
+        // A model against itself is 1 whatever its levels.
+        assert!((corruption_error(&[30.0, 20.0, 10.0], &[30.0, 20.0, 10.0]) - 1.0).abs() < 1e-12);
+        assert!((resilience_rate(&[30.0, 20.0, 10.0], 40.0) - 0.5).abs() < 1e-12);
     }
 }

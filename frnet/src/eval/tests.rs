@@ -269,3 +269,41 @@ fn evaluate_subsampled_scores_the_budgeted_points_only_before_or_after_interpola
 fn at_input(max: usize) -> Budget {
     Budget { max_points: Some(max), at: BudgetAt::Input }
 }
+
+/// `eval.corrupt`: every scan corrupted on its own stream before scoring. The same scores on
+/// every call and other than the clean ones; only the corrupted scan's labelled points count
+/// (deleted points are gone, points moved into noise carry ignore).
+#[test]
+fn a_corrupted_evaluation_is_deterministic_and_scores_the_corrupted_scans() {
+    use crate::eval::EvalCorrupt;
+    use mixing::corrupt::{Corruption, Level};
+    let tmp = tempfile::tempdir().unwrap();
+    let set = two_scan_split(tmp.path());
+    let ignore = KIND.label_map().ignore_index();
+    let (_, model) = build(&ModelConfig::frnet_tiny(KIND), 2);
+    let clean = evaluate(&predictor(&model, false, true), &set, |_| {}).unwrap();
+    for c in [Corruption::BeamMissing, Corruption::Crosstalk, Corruption::Fog] {
+        let corrupt = EvalCorrupt::new(c, Level::Heavy);
+        let mut p = predictor(&model, false, true);
+        p.eval.corrupt = Some(corrupt);
+        let a = evaluate(&p, &set, |_| {}).unwrap();
+        assert_eq!(a.points, evaluate(&p, &set, |_| {}).unwrap().points, "{c}: deterministic");
+        assert_ne!(a.points, clean.points, "{c}: the corruption changes the scores");
+        let scored: u64 = (0..2)
+            .map(|i| {
+                let s = corrupt.apply(KIND, i, &scan(i as usize)).unwrap();
+                s.semantic.unwrap().iter().filter(|&&l| l != ignore).count() as u64
+            })
+            .sum();
+        assert_eq!(a.points.total(), scored, "{c}");
+        assert!(scored < clean.points.total(), "{c}: points deleted or moved into ignore");
+    }
+    // The draw is the seed's and the scan index's, not the caller's.
+    let beams = |seed| {
+        let mut p = predictor(&model, false, true);
+        p.eval.corrupt =
+            Some(EvalCorrupt { seed, ..EvalCorrupt::new(Corruption::BeamMissing, Level::Heavy) });
+        evaluate(&p, &set, |_| {}).unwrap().points
+    };
+    assert_ne!(beams(1205), beams(1206));
+}

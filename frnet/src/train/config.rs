@@ -10,9 +10,11 @@ use serde::{Deserialize, Serialize};
 use super::{Budget, BudgetAt, DatasetSpec};
 use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
+use crate::eval::EvalCorrupt;
 use crate::loss::CeReduction;
 use crate::model::ModelConfig;
 use crate::optim::{AdamWConfig, OneCycleConfig};
+use mixing::corrupt::Robo3dSet;
 
 /// Where the scans come from: `[dataset]` resolved ([`DatasetSpec::data_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -99,6 +101,14 @@ pub struct AugmentConfig {
     /// `laser_mix` (over the model grid's pitch range), `polar_mix`, or `none`.
     #[serde(default = "default_mixer")]
     pub mixer: String,
+    /// Robo3D corruptions as training steps (`{ corruption = "fog", level = "moderate", p = 0.5 }`
+    /// or a list), each before the closing RangeInterpolation ([`super::CorruptAug`]).
+    #[serde(
+        default,
+        deserialize_with = "super::corrupt_aug::one_or_many",
+        skip_serializing_if = "Vec::is_empty"
+    )]
+    pub corrupt: Vec<super::CorruptAug>,
 }
 
 fn default_window() -> mixing::Window {
@@ -117,6 +127,7 @@ impl Default for AugmentConfig {
             interp_grid: None,
             interp_window: default_window(),
             mixer: default_mixer(),
+            corrupt: Vec::new(),
         }
     }
 }
@@ -178,12 +189,36 @@ pub struct EvalConfig {
     /// share the budget). Only the measured points among those kept are scored.
     #[serde(skip_serializing_if = "BudgetAt::is_input")]
     pub max_points_at: BudgetAt,
+    /// Score every validation scan under one Robo3D corruption and level (Robo3D's protocol
+    /// on the run's own validation split; `[robustness]` in a grid makes one per pair).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corrupt: Option<EvalCorrupt>,
 }
 
 impl EvalConfig {
     /// `max_points` and `max_points_at`.
     pub fn budget(&self) -> Budget {
         Budget { max_points: self.max_points, at: self.max_points_at }
+    }
+
+    /// Checks the keys; errors name them under `key` (`eval`, `extra_eval.fog/heavy`).
+    pub fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        self.knn.validate().map_err(|e| ConfigError::key(format!("{key}.knn"), e))?;
+        if self.max_points == Some(0) {
+            return Err(ConfigError::key(format!("{key}.max_points"), "must be at least 1"));
+        }
+        match &self.corrupt {
+            Some(c) => c.validate(&format!("{key}.corrupt")),
+            None => Ok(()),
+        }
+    }
+
+    /// The corruption's sensor set to `set` unless the file names one.
+    pub fn with_robo3d_set(mut self, set: Robo3dSet) -> Self {
+        if let Some(c) = self.corrupt.as_mut() {
+            c.dataset.get_or_insert(set);
+        }
+        self
     }
 }
 
@@ -288,6 +323,12 @@ impl<S> TrainConfig<S> {
         if let Some(p) = self.dataset.synthetic {
             crate::data::DatasetProfile::synthetic(p).apply_to_run(&mut self.model, &mut self.augment)?;
         }
+        // Corruptions follow the sensor, which the dataset kind alone does not tell.
+        let set = self.dataset.robo3d_set();
+        for c in &mut self.augment.corrupt {
+            c.dataset.get_or_insert(set);
+        }
+        self.eval = self.eval.with_robo3d_set(set);
         Ok(self)
     }
 
@@ -296,9 +337,9 @@ impl<S> TrainConfig<S> {
         self.model.build(self.kind()?)?;
         self.optimizer.validate().map_err(|e| ConfigError::key("optimizer", e))?;
         self.schedule.validate().map_err(|e| ConfigError::key("schedule", e))?;
-        self.eval.knn.validate().map_err(|e| ConfigError::key("eval.knn", e))?;
-        if self.eval.max_points == Some(0) {
-            return Err(ConfigError::key("eval.max_points", "must be at least 1"));
+        self.eval.validate("eval")?;
+        for (i, c) in self.augment.corrupt.iter().enumerate() {
+            c.validate(&format!("augment.corrupt[{i}]"))?;
         }
         if !["frustum_mix", "laser_mix", "polar_mix", "none"].contains(&self.augment.mixer.as_str()) {
             let why = format!(

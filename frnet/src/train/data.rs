@@ -186,7 +186,8 @@ pub fn test_interp_for(aug: &AugmentConfig, dataset: DatasetKind, ignore: u32) -
 
 /// The training pipeline for `model`: the preset `aug.train` names ([`preset_pipeline`]:
 /// the authors', the mean-teacher's global view, none, ...) for `dataset`'s profile, or a
-/// pipeline TOML file, which decides for itself (RangeInterpolation included).
+/// pipeline TOML file, which decides for itself (RangeInterpolation included); then
+/// `aug.corrupt`'s steps before its closing RangeInterpolation.
 pub fn train_pipeline(
     aug: &AugmentConfig,
     dataset: DatasetKind,
@@ -201,5 +202,7 @@ pub fn train_pipeline(
             toml::from_str(&text).map_err(|e| key(format!("{path}: {}", e.message().trim())))?
         }
     };
+    let mut cfg = cfg;
+    super::insert_corrupt_steps(&mut cfg, aug.corrupt.iter().map(|c| c.step(dataset)).collect());
     Pipeline::new(cfg).map_err(|e| key(e.to_string()))
 }

@@ -152,6 +152,17 @@ impl DatasetSpec {
         }
     }
 
+    /// Robo3D's benchmark whose sensor and parameters fit these scans: nuScenes-C for nuScenes
+    /// and the synthetic 32-beam nuscenes32 (written with KITTI labels), else SemanticKITTI-C.
+    pub fn robo3d_set(&self) -> mixing::corrupt::Robo3dSet {
+        match (self.synthetic, self.format) {
+            (Some(Profile::Nuscenes32), _) => mixing::corrupt::Robo3dSet::Nuscenes,
+            (Some(_), _) => mixing::corrupt::Robo3dSet::Semantickitti,
+            (None, Some(kind)) => crate::eval::corrupted::robo3d_set(kind),
+            (None, None) => mixing::corrupt::Robo3dSet::Semantickitti,
+        }
+    }
+
     /// The scan lists' configuration of this dataset.
     pub fn data_config(&self) -> Result<DataConfig, ConfigError> {
         let nonzero = |n: Option<usize>| n.filter(|&n| n > 0);

@@ -3,6 +3,7 @@
 //! supervised here ([`SupervisedStep`]), the mean teacher in the `semi` crate.
 
 mod config;
+mod corrupt_aug;
 mod data;
 mod dataset_spec;
 mod events;
@@ -19,6 +20,7 @@ mod tests;
 pub use config::{
     toml_error, AugmentConfig, DataConfig, EvalConfig, LoopConfig, LossConfig, ModelSpec, NoSemi, TrainConfig,
 };
+pub use corrupt_aug::{insert_corrupt_steps, CorruptAug};
 pub use data::{
     labeled_scans, sample_index, subsample, test_interp, test_interp_for, train_pipeline, ScanSet,
     Subsampled, LABELED_SUBSAMPLE, SOURCE_SUBSAMPLE,

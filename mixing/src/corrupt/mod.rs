@@ -250,6 +250,11 @@ pub struct Corrupt {
     /// ([`Robo3dSet::ground_classes`]). In training ids (SemanticKITTI): `[8, 9, 10, 11]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_classes: Option<Vec<u32>>,
+    /// Full scale of the scans' intensity, which snow and wet ground rescale to Robo3D's; default
+    /// the benchmark's ([`Robo3dSet::intensity_max`]). A synthetic nuScenes-like scan with
+    /// KITTI-style [0, 1] remission sets 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intensity_max: Option<f32>,
 }
 
 impl Default for Corrupt {
@@ -339,7 +344,15 @@ impl Params {
 
 impl Corrupt {
     pub fn new(corruption: Corruption, level: Level, dataset: Robo3dSet) -> Self {
-        Self { corruption, level, dataset, noise_label: None, vehicle_classes: None, ground_classes: None }
+        Self {
+            corruption,
+            level,
+            dataset,
+            noise_label: None,
+            vehicle_classes: None,
+            ground_classes: None,
+            intensity_max: None,
+        }
     }
 
     /// The same corruption on scans whose labels were mapped by `to_train` (a raw → training
@@ -426,14 +439,14 @@ impl Transform for Corrupt {
                     rule,
                     ground: self.ground_classes(),
                     label: self.noise_label(),
-                    intensity_max: set.intensity_max(),
+                    intensity_max: self.intensity_max.unwrap_or_else(|| set.intensity_max()),
                 }
             }
             Corruption::WetGround => CorruptPlan::WetGround {
                 water_m: wet_ground::WATER_M[level.index()],
                 noise_floor: Params::wet_ground_noise_floor(set, level),
                 ground: self.ground_classes(),
-                intensity_max: set.intensity_max(),
+                intensity_max: self.intensity_max.unwrap_or_else(|| set.intensity_max()),
                 hist_lower: match set {
                     Robo3dSet::Semantickitti => 5.0,
                     Robo3dSet::Nuscenes => 0.0,

@@ -9,8 +9,8 @@
 use anyhow::{bail, Context, Result};
 use frnet::data::DatasetProfile;
 use mixing::{
-    Corrupt, Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Level, Mixer, Paste,
-    PolarMix, RangeInterp, Rotate, Scale, Scan, Sector, Transform, Translate,
+    Direction, Flip, FrustumMix, GridSpec, InstanceCopy, Jitter, LaserMix, Level, Mixer, Paste, PolarMix,
+    RangeInterp, Rotate, Scale, Scan, Sector, Transform, Translate,
 };
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -177,20 +177,8 @@ pub fn execute(op: Op, f: &OpFlags, s: &Setup, a: &Scan, b: Option<&Scan>) -> Re
 fn corrupt(op: Op, f: &OpFlags, s: &Setup, a: &Scan) -> Result<Outcome> {
     let kind = s.profile.kind;
     let set = crate::cmd::robustness::robo3d_set(kind);
-    let map = kind.label_map();
-    let mut t =
-        Corrupt::new(op.corruption().expect("a corruption op"), f.level.unwrap_or(Level::Moderate), set);
-    t.noise_label = Some(s.profile.ignore_index);
-    let mut classes: Vec<Vec<u32>> = Vec::new();
-    for group in set.vehicle_classes() {
-        let mut ids: Vec<u32> =
-            group.iter().map(|&r| map.to_train(r)).filter(|&id| id < map.ignore_index()).collect();
-        ids.dedup();
-        if !ids.is_empty() && !classes.contains(&ids) {
-            classes.push(ids);
-        }
-    }
-    t.vehicle_classes = Some(classes);
+    let (c, level) = (op.corruption().expect("a corruption op"), f.level.unwrap_or(Level::Moderate));
+    let t = frnet::eval::corrupted::training_corrupt(c, level, set, kind);
     done(s.run(op, |r| t.sample(r, a), |_| {}, |p| t.apply(p, a))?, s.frustum_spec())
 }
 
