@@ -37,10 +37,17 @@ pub fn expected_seconds(pending: &[CellPlan], fresh_data: bool) -> Option<f64> {
         let semi = cfg.semi.clone().unwrap_or_default();
         let c = cost(&cfg.model.preset)?;
         let val_scans = cfg.dataset.max_val_scans.unwrap_or(40) as f64;
-        let vals = |steps: u64| (steps / cfg.train.val_every.max(1)).max(1) as f64;
+        // `val_every = 0` validates once, at the end; each `[extra_eval]` (a `[robustness]`
+        // table's evaluations included) scores the validation scans once more after training.
+        let vals = |steps: u64| match cfg.train.val_every {
+            0 => 1.0,
+            every => (steps / every).max(1) as f64,
+        };
+        let extra = run.cell.cfg.extra_eval.len() as f64;
         let per_step = if semi.mixer == semi::MixerKind::None { c.sup } else { c.teacher };
         let rest = cfg.train.steps.saturating_sub(semi.burn_in);
-        total += rest as f64 * per_step * cfg.train.batch_size as f64 + vals(rest) * val_scans * c.val_scan;
+        total += rest as f64 * per_step * cfg.train.batch_size as f64
+            + (vals(rest) + extra) * val_scans * c.val_scan;
         let key = (semi.fraction.to_bits(), semi.split_seed, run.seed, semi.burn_in);
         if semi.burn_in > 0 && burn_ins.insert(key) {
             total += semi.burn_in as f64 * c.sup * cfg.train.batch_size as f64 + val_scans * c.val_scan;

@@ -656,3 +656,24 @@ fn a_run_moved_with_its_folder_is_the_same_run() {
     assert!(!same_run(a, &moved.replace("steps = 3", "steps = 4")), "a training key differs");
     assert!(!same_run(a, ""), "an empty or unreadable config.toml is another run");
 }
+
+#[test]
+fn the_time_estimate_counts_one_final_validation_and_every_extra_evaluation() {
+    use super::estimate::expected_seconds;
+    // One run of the first cell (semi.mixer = none: supervised steps).
+    let sets = ["loop.steps=100", "loop.batch_size=1", "dataset.max_val_scans=4"];
+    let p = plan(BASE, &[&sets[..], &["loop.val_every=0"]].concat()).unwrap();
+    fn runs(p: &Plan) -> Vec<CellPlan<'_>> {
+        p.cells.iter().take(1).map(|cell| CellPlan { cell, seed: 0, dir: Path::new("unused") }).collect()
+    }
+    // frnet-cpu: 0.6 s a supervised step, 0.5 s a validation scan; no data to write.
+    let once = expected_seconds(&runs(&p), false).unwrap();
+    assert!((once - (100.0 * 0.6 + 4.0 * 0.5)).abs() < 1e-9, "{once}");
+    let every = plan(BASE, &[&sets[..], &["loop.val_every=25"]].concat()).unwrap();
+    let four = expected_seconds(&runs(&every), false).unwrap();
+    assert!((four - (60.0 + 4.0 * 4.0 * 0.5)).abs() < 1e-9, "{four}");
+    let extra =
+        plan(BASE, &[&sets[..], &["loop.val_every=0", "extra_eval.dense.max_points=100"]].concat()).unwrap();
+    let two = expected_seconds(&runs(&extra), false).unwrap();
+    assert!((two - (60.0 + 2.0 * 4.0 * 0.5)).abs() < 1e-9, "{two}");
+}

@@ -243,3 +243,38 @@ fn wet_ground_on_real_scans_darkens_and_thins_the_road_as_water_rises() {
     }
     eprintln!("wet ground on 00/000000: ground points {clean_ground} clean, {seen:?} light/moderate/heavy");
 }
+
+#[test]
+fn bad_snow_and_wet_ground_plans_are_one_line_errors() {
+    let scan = road_and_cars(1200, 10);
+    let (plan, _) = run(Corruption::Snow, Level::Light, &scan, 2);
+    let CorruptPlan::Snow { rate, velocity, particle_seed, rule, ground, label, intensity_max, .. } = plan
+    else {
+        panic!("{plan:?}")
+    };
+    let bad = CorruptPlan::Snow {
+        rate,
+        velocity,
+        particle_seed,
+        order: vec![0; 64],
+        rule,
+        ground: ground.clone(),
+        label,
+        intensity_max,
+    };
+    let err = Corrupt::default().apply(&bad, &scan).unwrap_err().to_string();
+    assert!(err.contains("snow.order") && err.contains("permutation") && !err.contains('\n'), "{err}");
+    let order: Vec<u32> = (0..64).collect();
+    let bad =
+        CorruptPlan::Snow { rate: -1.0, velocity, particle_seed, order, rule, ground, label, intensity_max };
+    let err = Corrupt::default().apply(&bad, &scan).unwrap_err().to_string();
+    assert!(err.contains("snow") && err.contains("-1"), "{err}");
+    let unlabelled = Scan::from_xyzi(scan.xyzi.clone());
+    let err = run_err(Corruption::WetGround, &unlabelled);
+    assert!(err.contains("wet_ground") && err.contains("labels"), "{err}");
+    assert!(run_err(Corruption::Snow, &unlabelled).contains("labels"));
+}
+
+fn run_err(c: Corruption, scan: &Scan) -> String {
+    Corrupt::new(c, Level::Heavy, Robo3dSet::Semantickitti).run(&mut rng(0), scan).unwrap_err().to_string()
+}
