@@ -21,7 +21,8 @@ struct Fixture {
     checkpoint: PathBuf,
 }
 
-const CORRUPTIONS: &str = "fog,beam_missing,crosstalk,cross_sensor,incomplete_echo,motion_blur";
+const CORRUPTIONS: &str =
+    "fog,wet_ground,snow,beam_missing,crosstalk,cross_sensor,incomplete_echo,motion_blur";
 
 fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
@@ -112,6 +113,18 @@ fn corrupt_writes_robo3ds_layout_and_every_scan_replays_from_its_plan() {
                             "{c} {l}: kept {share:.3}, want about {keep:.3}"
                         );
                     }
+                    "wet_ground" => {
+                        // Raw ground ids 40, 44, 48, 49, 60 thinned; every other point kept, first.
+                        let ground = |x: &u32| [40, 44, 48, 49, 60].contains(x);
+                        let other = clean.semantic.as_ref().unwrap().iter().filter(|x| !ground(x)).count();
+                        assert!(sem[..other].iter().all(|x| !ground(x)), "{c} {l}: non-ground first");
+                        assert!(sem[other..].iter().all(ground), "{c} {l}: then ground");
+                        assert!(out.len() < clean.len(), "{c} {l}: ground points deleted");
+                    }
+                    "snow" => {
+                        assert!(sem.contains(&22), "{c} {l}: snow points (label 22)");
+                        assert!(out.len() < clean.len(), "{c} {l}: weak returns deleted");
+                    }
                     _ => assert!(out.len() < clean.len(), "{c} {l}: points deleted"),
                 }
             }
@@ -129,7 +142,7 @@ fn a_rerun_writes_nothing_and_bad_settings_are_one_line_errors() {
     let out = run(&[&args[..], &["--levels", "light,heavy"]].concat());
     let (_, stderr) = text(&out);
     assert!(
-        out.status.success() && stderr.contains("wrote 0 corrupted scans (24 already there)"),
+        out.status.success() && stderr.contains("wrote 0 corrupted scans (32 already there)"),
         "{stderr}"
     );
     assert_eq!(fs::read(&bin).unwrap(), before);
@@ -159,7 +172,7 @@ fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() 
     let clean = r["clean_miou"].as_f64().unwrap();
     assert!((clean - 100.0 * v["points"]["miou_sk_api"].as_f64().unwrap()).abs() < 1e-9);
     let levels = r["levels"].as_array().unwrap();
-    assert_eq!(levels.len(), 12, "6 corruptions × 2 levels: {r}");
+    assert_eq!(levels.len(), 16, "8 corruptions × 2 levels: {r}");
     assert!(levels.iter().all(|l| l["scans"] == 2));
     // Only two levels each: no corruption is complete, so no CE / RR and no means.
     assert_eq!(r["corruptions"].as_array().unwrap().len(), 0);
@@ -202,6 +215,24 @@ fn eval_robustness_scores_each_level_folder_and_ce_rr_follow_robo3ds_formulas() 
     assert!((ct["ce"].as_f64().unwrap() - ce).abs() < 1e-9, "{ct} vs {ce}");
     assert!((ct["rr"].as_f64().unwrap() - rr).abs() < 1e-9, "{ct} vs {rr}");
     fs::remove_dir_all(level_dir(f, "crosstalk", "moderate")).unwrap();
+}
+
+#[test]
+fn with_all_eight_corruptions_at_three_levels_eval_prints_mce_and_mrr() {
+    let f = fixture();
+    let all = f.corrupted.parent().unwrap().join("synth-c-all");
+    let _ = fs::remove_dir_all(&all);
+    let out = run(&["corrupt", "--input", s(&f.root.join("sequences/00")), "--out", s(&all)]);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let args = ["--checkpoint", s(&f.checkpoint), "--data", s(&f.root), "--sequences", "00"];
+    let v = run_json(&[&["eval"][..], &args, &["--robustness", s(&all)]].concat());
+    let r = &v["robustness"];
+    assert_eq!(r["levels"].as_array().unwrap().len(), 24);
+    let per = r["corruptions"].as_array().unwrap();
+    assert_eq!(per.len(), 8, "{r}");
+    let mean = |k: &str| per.iter().map(|c| c[k].as_f64().unwrap()).sum::<f64>() / 8.0;
+    assert!((r["mce"].as_f64().unwrap() - mean("ce")).abs() < 1e-9, "{r}");
+    assert!((r["mrr"].as_f64().unwrap() - mean("rr")).abs() < 1e-9, "{r}");
 }
 
 #[test]
