@@ -20,13 +20,7 @@ pub(super) fn apply(
             reason: "must lie in [0, 1]",
         });
     }
-    let Some(semantic) = scan.semantic.as_ref() else {
-        return Err(Error::Invalid {
-            key: "incomplete_echo",
-            value: "unlabelled scan".into(),
-            reason: "needs semantic labels to find the vehicles",
-        });
-    };
+    let semantic = super::labels(scan, "incomplete_echo", "needs semantic labels to find the vehicles")?;
     let mut rng = sample_rng(seed, 0);
     let mut drop = vec![false; scan.len()];
     for group in classes {

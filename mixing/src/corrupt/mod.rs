@@ -507,3 +507,8 @@ fn keep_beams(scan: &Scan, rule: &BeamRule, drop: &[u32]) -> Result<Vec<usize>> 
     let dropped: std::collections::HashSet<u32> = drop.iter().copied().collect();
     Ok((0..scan.len()).filter(|&i| !dropped.contains(&ids[i])).collect())
 }
+
+/// The scan's semantic labels, or the one-line error of a corruption that needs them.
+fn labels<'a>(scan: &'a Scan, key: &'static str, reason: &'static str) -> Result<&'a [u32]> {
+    scan.semantic.as_deref().ok_or(Error::Invalid { key, value: "unlabelled scan".into(), reason })
+}

@@ -315,18 +315,13 @@ pub(super) fn apply(
             reason: "must be a permutation of 0..64",
         });
     }
-    let Some(semantic) = scan.semantic.as_ref() else {
-        return Err(Error::Invalid {
-            key: "snow",
-            value: "unlabelled scan".into(),
-            reason: "needs semantic labels to find the ground for the noise floor",
-        });
-    };
+    let semantic =
+        super::labels(scan, "snow", "needs semantic labels to find the ground for the noise floor")?;
     let to255 = 255.0 / intensity_max as f64;
     let channels = rule.beam_ids(scan)?;
     let field = SnowField::cached(rate, velocity, particle_seed);
     let mut out = scan.clone();
-    let mut new_labels = semantic.clone();
+    let mut new_labels = semantic.to_vec();
     let mut scattered = vec![false; scan.len()];
     let mut value = vec![0.0f64; scan.len()];
     for (i, p) in out.xyzi.iter_mut().enumerate() {

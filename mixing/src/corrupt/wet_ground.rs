@@ -70,13 +70,7 @@ pub(super) fn apply(
             reason: "water height and noise floor must be finite and >= 0, intensity max > 0",
         });
     }
-    let Some(semantic) = scan.semantic.as_ref() else {
-        return Err(Error::Invalid {
-            key: "wet_ground",
-            value: "unlabelled scan".into(),
-            reason: "needs semantic labels to find the ground",
-        });
-    };
+    let semantic = super::labels(scan, "wet_ground", "needs semantic labels to find the ground")?;
     let is_ground: Vec<bool> = semantic.iter().map(|l| ground.contains(l)).collect();
     let idx: Vec<usize> = (0..scan.len()).filter(|&i| is_ground[i]).collect();
     if idx.len() < MIN_GROUND {
