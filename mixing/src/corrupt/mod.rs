@@ -378,6 +378,10 @@ impl Corrupt {
         self
     }
 
+    fn intensity_max(&self) -> f32 {
+        self.intensity_max.unwrap_or_else(|| self.dataset.intensity_max())
+    }
+
     fn ground_classes(&self) -> Vec<u32> {
         self.ground_classes.clone().unwrap_or_else(|| self.dataset.ground_classes())
     }
@@ -420,7 +424,9 @@ impl Transform for Corrupt {
                 beta: fog::BETAS[level.index()],
                 seed: rng.random(),
                 label: self.noise_label(),
-                round_intensity: set == Robo3dSet::Nuscenes,
+                // nuScenes rounds its 0..255 intensities; [0, 1] remission (KITTI, and a
+                // synthetic nuScenes-like scan) would round to 0 or 1.
+                round_intensity: self.intensity_max() > 1.0,
             },
             Corruption::Snow => {
                 let (rate, velocity) = snow::RATES[level.index()];
@@ -439,14 +445,14 @@ impl Transform for Corrupt {
                     rule,
                     ground: self.ground_classes(),
                     label: self.noise_label(),
-                    intensity_max: self.intensity_max.unwrap_or_else(|| set.intensity_max()),
+                    intensity_max: self.intensity_max(),
                 }
             }
             Corruption::WetGround => CorruptPlan::WetGround {
                 water_m: wet_ground::WATER_M[level.index()],
                 noise_floor: Params::wet_ground_noise_floor(set, level),
                 ground: self.ground_classes(),
-                intensity_max: self.intensity_max.unwrap_or_else(|| set.intensity_max()),
+                intensity_max: self.intensity_max(),
                 hist_lower: match set {
                     Robo3dSet::Semantickitti => 5.0,
                     Robo3dSet::Nuscenes => 0.0,

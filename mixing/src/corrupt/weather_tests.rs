@@ -278,3 +278,16 @@ fn bad_snow_and_wet_ground_plans_are_one_line_errors() {
 fn run_err(c: Corruption, scan: &Scan) -> String {
     Corrupt::new(c, Level::Heavy, Robo3dSet::Semantickitti).run(&mut rng(0), scan).unwrap_err().to_string()
 }
+
+#[test]
+fn fog_rounds_intensities_only_on_a_0_to_255_scale() {
+    let scan = road_and_cars(50, 50);
+    let plan = |t: Corrupt| match t.run(&mut rng(0), &scan).unwrap().0 {
+        CorruptPlan::Fog { round_intensity, .. } => round_intensity,
+        other => panic!("{other:?}"),
+    };
+    let nus = Corrupt::new(Corruption::Fog, Level::Heavy, Robo3dSet::Nuscenes);
+    assert!(plan(nus.clone()), "nuScenes' stored 0..255 intensities are rounded, as Robo3D does");
+    assert!(!plan(Corrupt { intensity_max: Some(1.0), ..nus }), "[0, 1] remission is not");
+    assert!(!plan(Corrupt::new(Corruption::Fog, Level::Heavy, Robo3dSet::Semantickitti)));
+}
