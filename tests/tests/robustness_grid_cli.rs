@@ -36,19 +36,24 @@ fn a_smoke_robustness_grid_writes_the_robustness_table() {
     assert!(stdout.contains("| clean training, kitti64 |"), "{stdout}");
     let results = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
     let records: Vec<serde_json::Value> = results.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(records.len(), 2, "two arms, one seed");
+    assert_eq!(records.len(), 4, "two arms × two sensors, one seed");
     for r in &records {
         let extra = r["extra"].as_object().unwrap();
         let names: Vec<&String> = extra.keys().collect();
         assert_eq!(names, ["beam_missing/heavy", "crosstalk/heavy"], "{r}");
         assert!(extra.values().all(|m| m["miou"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v))));
     }
-    let fog = records.iter().find(|r| r["cell"].as_str().unwrap().contains("train_aug=fog")).unwrap();
-    assert_eq!(fog["config"]["augment"]["corrupt"]["corruption"], "fog");
-    // The fog arm's run file, as it trained: the fog step in training ids for the kitti64 sensor.
-    let run = out.join("cells").join(fog["cell"].as_str().unwrap()).join("seed-0/config.toml");
-    let run = std::fs::read_to_string(&run).unwrap();
-    assert!(run.contains("corruption = \"fog\"") && run.contains("dataset = \"semantickitti\""), "{run}");
+    // The fog arms' run files, as they trained: the fog step with each sensor's Robo3D set.
+    for (sensor, set) in [("kitti64", "semantickitti"), ("nuscenes32", "nuscenes")] {
+        let cell = format!("train_aug=fog,synthetic={sensor}");
+        let fog = records.iter().find(|r| r["cell"] == cell.as_str()).unwrap();
+        assert_eq!(fog["config"]["augment"]["corrupt"]["corruption"], "fog");
+        let run = std::fs::read_to_string(out.join("cells").join(&cell).join("seed-0/config.toml")).unwrap();
+        assert!(
+            run.contains("corruption = \"fog\"") && run.contains(&format!("dataset = \"{set}\"")),
+            "{run}"
+        );
+    }
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("## Robustness: Robo3D's corruptions (mIoU, %)"), "{md}");
     assert!(md.contains("| row | clean | beam_missing | crosstalk |"), "{md}");
@@ -60,6 +65,6 @@ fn a_smoke_robustness_grid_writes_the_robustness_table() {
         "{md}"
     );
     let csv = std::fs::read_to_string(out.join("robustness.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert_eq!(csv.lines().count(), 5, "{csv}");
     assert!(csv.lines().next().unwrap().contains(",crosstalk.ce_mean_pct,"), "{csv}");
 }
