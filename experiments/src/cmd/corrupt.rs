@@ -79,13 +79,8 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         None if args.input.is_file() => Robo3dSet::Nuscenes,
         None => Robo3dSet::Semantickitti,
     };
-    let corruptions = parse_list(&args.corruptions, "--corruptions", || {
-        Corruption::ALL.into_iter().filter(|c| c.is_implemented()).collect()
-    })?;
+    let corruptions = parse_list(&args.corruptions, "--corruptions", || Corruption::ALL.to_vec())?;
     let levels = parse_list(&args.levels, "--levels", || Level::ALL.to_vec())?;
-    for &c in &corruptions {
-        Corrupt::new(c, Level::Light, set).validate().with_context(|| format!("--corruptions {c}"))?;
-    }
     if let Some(n) = args.max_scans {
         require_positive("--max-scans", n)?;
     }

@@ -79,17 +79,12 @@ impl Default for RobustnessSpec {
 }
 
 impl RobustnessSpec {
-    /// The corruptions, in Robo3D's order; `all` is every one this build implements, and a
-    /// named one it does not is an error.
+    /// The corruptions, in Robo3D's order; `all` is the eight.
     pub fn corruptions(&self) -> Result<Vec<Corruption>, String> {
         if self.corruptions == Names::default() {
-            return Ok(Corruption::ALL.into_iter().filter(|c| c.is_implemented()).collect());
+            return Ok(Corruption::ALL.to_vec());
         }
-        let named = self.corruptions.resolve("robustness.corruptions", &Corruption::ALL)?;
-        for &c in &named {
-            frnet::eval::corrupted::implemented(c, "robustness.corruptions").map_err(|e| e.to_string())?;
-        }
-        Ok(named)
+        self.corruptions.resolve("robustness.corruptions", &Corruption::ALL)
     }
 
     pub fn levels(&self) -> Result<Vec<Level>, String> {

@@ -5,7 +5,6 @@ use super::exec::{CellPlan, Executor, Progress};
 use super::plan::resolve;
 use super::results::{CellResult, Metrics, OrderedMap};
 use super::runner::{report, run_grid, Select};
-use mixing::corrupt::Corruption;
 
 const GRID: &str = r#"title = "Robustness test"
 output = "unused"
@@ -47,10 +46,9 @@ const TWO: [&str; 2] = ["robustness.corruptions=['crosstalk', 'fog']", "robustne
 #[test]
 fn robustness_expands_into_one_corrupted_evaluation_per_corruption_and_level() {
     let p = plan(&[]).unwrap();
-    let implemented = Corruption::ALL.iter().filter(|c| c.is_implemented()).count();
     for cell in &p.cells {
         let evals = &cell.cfg.extra_eval;
-        assert_eq!(evals.len(), 3 * implemented, "{:?}", evals.keys());
+        assert_eq!(evals.len(), 3 * 8, "{:?}", evals.keys());
         let fog = evals["fog/heavy"];
         let c = fog.corrupt.unwrap();
         assert_eq!((c.corruption.name(), c.level.name(), c.seed, c.dataset), ("fog", "heavy", 1205, None));

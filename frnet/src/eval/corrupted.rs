@@ -10,7 +10,6 @@ use mixing::corrupt::{Corrupt, Corruption, Level, Robo3dSet};
 use mixing::{sample_rng, Scan, Transform};
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
 
 /// Robo3D seeds its generators with 1205; `experiments corrupt --seed` defaults to it too.
@@ -80,11 +79,6 @@ impl EvalCorrupt {
         Self { corruption, level, seed: ROBO3D_SEED, dataset: None }
     }
 
-    /// Refuses a corruption this build cannot generate, naming `key`.
-    pub fn validate(&self, key: &str) -> Result<(), ConfigError> {
-        implemented(self.corruption, &format!("{key}.corruption"))
-    }
-
     /// Scan `index` of a validation list of `kind`, corrupted (labels in training ids).
     pub fn apply(&self, kind: DatasetKind, index: u64, scan: &Scan) -> Result<Scan, mixing::Error> {
         let set = self.dataset.unwrap_or_else(|| robo3d_set(kind));
@@ -92,15 +86,6 @@ impl EvalCorrupt {
         let mut rng = sample_rng(self.seed ^ draw_salt(self.corruption, self.level), index);
         Ok(t.run(&mut rng, scan)?.1)
     }
-}
-
-/// An error naming `key` unless this build implements `c` (snow and wet ground land later).
-pub fn implemented(c: Corruption, key: &str) -> Result<(), ConfigError> {
-    if c.is_implemented() {
-        return Ok(());
-    }
-    let have: Vec<&str> = Corruption::ALL.iter().filter(|c| c.is_implemented()).map(|c| c.name()).collect();
-    Err(ConfigError::key(key, format!("{c} is not implemented yet (implemented: {})", have.join(", "))))
 }
 
 /// A corruption or level by its Robo3D name, the error naming the key and the value (serde's
@@ -148,11 +133,6 @@ mod tests {
         assert!(e.message().contains("invalid corruption = fgo: expected fog"), "{e}");
         let e = toml::from_str::<EvalCorrupt>("corruption = \"fog\"\nlevel = \"extreme\"\n").unwrap_err();
         assert!(e.message().contains("invalid level = extreme"), "{e}");
-        let unimplemented = Corruption::ALL.into_iter().find(|c| !c.is_implemented());
-        if let Some(u) = unimplemented {
-            let e = EvalCorrupt::new(u, Level::Light).validate("eval.corrupt").unwrap_err();
-            assert_eq!(e.key_name(), Some("eval.corrupt.corruption"), "{e}");
-        }
         // The salt is `experiments corrupt`'s: distinct for every pair.
         let mut salts: Vec<u64> =
             Corruption::ALL.iter().flat_map(|&c| Level::ALL.map(|l| draw_salt(c, l))).collect();

@@ -207,10 +207,7 @@ impl EvalConfig {
         if self.max_points == Some(0) {
             return Err(ConfigError::key(format!("{key}.max_points"), "must be at least 1"));
         }
-        match &self.corrupt {
-            Some(c) => c.validate(&format!("{key}.corrupt")),
-            None => Ok(()),
-        }
+        Ok(())
     }
 
     /// The corruption's sensor set to `set` unless the file names one.

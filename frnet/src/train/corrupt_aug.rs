@@ -9,7 +9,7 @@ use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::config_error::ConfigError;
 use crate::data::DatasetKind;
-use crate::eval::corrupted::{by_name, implemented, robo3d_set, training_corrupt};
+use crate::eval::corrupted::{by_name, robo3d_set, training_corrupt};
 
 /// One corruption step of the training pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -39,12 +39,12 @@ impl CorruptAug {
         Step::new(Op::Corrupt(training_corrupt(self.corruption, self.level, set, kind))).with_p(self.p)
     }
 
-    /// `p` in [0, 1] and an implemented corruption; errors name `key` (`augment.corrupt[0]`).
+    /// `p` in [0, 1]; the error names `key` (`augment.corrupt[0]`).
     pub fn validate(&self, key: &str) -> Result<(), ConfigError> {
         if !(0.0..=1.0).contains(&self.p) {
             return Err(ConfigError::key(format!("{key}.p"), format!("{} must lie in [0, 1]", self.p)));
         }
-        implemented(self.corruption, &format!("{key}.corruption"))
+        Ok(())
     }
 }
 
@@ -158,9 +158,5 @@ mod tests {
         assert!(e.contains("expected a table"), "{e}");
         let e = err("[eval]\ncorrupt = { corruption = \"fog\", level = \"heavy\", p = 0.5 }\n");
         assert!(e.contains("unknown field `p`"), "{e}");
-        if let Some(u) = Corruption::ALL.into_iter().find(|c| !c.is_implemented()) {
-            let e = err(&format!("[eval]\ncorrupt = {{ corruption = \"{u}\", level = \"heavy\" }}\n"));
-            assert!(e.starts_with("run.toml: eval.corrupt.corruption: "), "{e}");
-        }
     }
 }

@@ -85,12 +85,6 @@ impl Corruption {
         }
     }
 
-    /// Whether this build can generate it: all eight since snow and wet ground landed; kept
-    /// so that callers written against a partial build need no change.
-    pub fn is_implemented(self) -> bool {
-        true
-    }
-
     /// The position in [`Corruption::ALL`] (Robo3D's table order).
     pub fn index(self) -> usize {
         self as usize
@@ -389,11 +383,6 @@ impl Corrupt {
     fn noise_label(&self) -> u32 {
         self.noise_label.unwrap_or_else(|| self.dataset.noise_label(self.corruption))
     }
-
-    /// Nothing to refuse since all eight are implemented; kept for callers that check first.
-    pub fn validate(&self) -> Result<()> {
-        Ok(())
-    }
 }
 
 impl Transform for Corrupt {
@@ -401,7 +390,6 @@ impl Transform for Corrupt {
 
     fn sample<R: Rng + ?Sized>(&self, rng: &mut R, scan: &Scan) -> Result<CorruptPlan> {
         scan.check_input("scan")?;
-        self.validate()?;
         let (set, level) = (self.dataset, self.level);
         Ok(match self.corruption {
             Corruption::BeamMissing => beam_missing::sample(rng, scan, set, level),

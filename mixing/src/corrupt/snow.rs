@@ -324,8 +324,10 @@ pub(super) fn apply(
     let mut new_labels = semantic.to_vec();
     let mut scattered = vec![false; scan.len()];
     let mut value = vec![0.0f64; scan.len()];
+    // Each point's range and incidence on the clean scan: the beam's target and the ground fit.
+    let geo: Vec<(f64, f64)> = scan.xyzi.iter().map(cos_incidence).collect();
     for (i, p) in out.xyzi.iter_mut().enumerate() {
-        let (d, _) = cos_incidence(p);
+        let d = geo[i].0;
         value[i] = p[3] as f64 * to255;
         let c = channels[i] as usize;
         let phi = (p[1] as f64).atan2(p[0] as f64).rem_euclid(2.0 * PI);
@@ -350,7 +352,7 @@ pub(super) fn apply(
     // The noise floor from the clean scan's ground, as a quadratic in range.
     let (mut gd, mut gn, mut gc) = (Vec::new(), Vec::new(), Vec::new());
     for (i, p) in scan.xyzi.iter().enumerate() {
-        let (d, c) = cos_incidence(p);
+        let (d, c) = geo[i];
         if ground.contains(&semantic[i]) && c > 0.0 {
             gd.push(d);
             gn.push(p[3] as f64 * to255 / c);
@@ -367,7 +369,7 @@ pub(super) fn apply(
     };
     let kept: Vec<usize> = (0..scan.len())
         .filter(|&i| {
-            let (d, _) = cos_incidence(&scan.xyzi[i]);
+            let d = geo[i].0;
             scattered[i] || value[i] > a * d * d + b * d + c0
         })
         .collect();

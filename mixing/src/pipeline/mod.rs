@@ -218,7 +218,8 @@ impl Op {
             }
             Op::InstanceCopy(_) => Ok(()),
             Op::RangeInterp(r) => r.validate().map(|_| ()),
-            Op::Corrupt(c) => c.validate(),
+            // Every corruption and level is valid; a bad plan fails in `apply`.
+            Op::Corrupt(_) => Ok(()),
         }
     }
 }
