@@ -4,6 +4,8 @@
 //! test runs (the `experiments` package has integration tests of its own, which makes cargo
 //! build its binary); it is found next to this test executable's `deps/` folder.
 
+pub mod fuzz;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

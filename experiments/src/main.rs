@@ -105,11 +105,16 @@ fn main() -> ExitCode {
 /// Rust ignores SIGPIPE, so a closed reader (`experiments eval --json | head`) made every
 /// `println!` panic; with the default action the binary ends silently like `cat` or `grep`.
 /// Result files are written to a temporary file and renamed, so an ended grid leaves none half-written.
+///
+/// SIGXFSZ (a write past `ulimit -f`) is ignored instead: by default it kills the process
+/// mid-write, where ignored the write fails with "File too large" and the run ends with that
+/// error, naming the file, like a full disk (issue 19).
 fn reset_sigpipe() {
     #[cfg(unix)]
-    // SAFETY: called first in main, before any thread starts; SIG_DFL is a valid handler.
+    // SAFETY: called first in main, before any thread starts; SIG_DFL and SIG_IGN are valid.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
 }
 

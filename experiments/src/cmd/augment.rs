@@ -11,6 +11,9 @@ mod flags;
 mod ops;
 mod pipeline;
 
+/// The pipeline TOML reader `augment --pipeline` uses (the fuzz targets call it too).
+pub use pipeline::parse_toml as parse_pipeline_toml;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
