@@ -326,7 +326,8 @@ fn mixers(data: &[u8]) {
     let seed = u64::from(head[0]);
     let grid = GridSpec {
         height: 1 + head[1] as usize % 64,
-        width: 1 + head[2] as usize * 4,
+        // Small grids: a full-size one spends each run in the per-pixel fill, not in new paths.
+        width: 1 + head[2] as usize % 128,
         fov_up_deg: 3.0 - (head[3] % 8) as f32,
         fov_down_deg: -25.0 + (head[3] / 8) as f32,
     };

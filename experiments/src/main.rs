@@ -92,11 +92,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         // Some cells of a grid failed, the others finished: listed already, status 1.
         Err(e) if e.is::<cmd::run::CellsFailed>() => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", chain_line(&e));
             ExitCode::from(1)
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", chain_line(&e));
             ExitCode::from(2)
         }
     }
@@ -116,6 +116,16 @@ fn reset_sigpipe() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
+}
+
+/// The cause chain on one line (`anyhow`'s `{:#}`), each cause cut to its first line: candle
+/// appends a backtrace to its errors when RUST_BACKTRACE is set, which would otherwise follow
+/// the message (found by the `checkpoint` fuzz target, issue 19).
+fn chain_line(e: &anyhow::Error) -> String {
+    let first_line = |c: &(dyn std::error::Error + 'static)| {
+        c.to_string().lines().next().unwrap_or_default().trim().to_string()
+    };
+    e.chain().map(first_line).collect::<Vec<_>>().join(": ")
 }
 
 /// A usage error on one line, like every other error: clap's message without its usage block

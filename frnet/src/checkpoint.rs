@@ -115,7 +115,7 @@ pub enum CheckpointError {
 }
 
 /// The first line of an error's message (candle appends a backtrace when RUST_BACKTRACE is set).
-fn one_line(e: impl std::fmt::Display) -> String {
+pub(crate) fn one_line(e: impl std::fmt::Display) -> String {
     e.to_string().lines().next().unwrap_or_default().trim().to_string()
 }
 

@@ -26,14 +26,14 @@ pub fn load_model(dir: &Path, device: &Device) -> Result<LoadedModel, Checkpoint
     Frnet::new(vb, &cfg).map_err(|e| CheckpointError::File {
         dir: dir.to_path_buf(),
         file: checkpoint::CONFIG_FILE,
-        reason: format!("the model does not build: {e}"),
+        reason: format!("the model does not build: {}", checkpoint::one_line(&e)),
     })?;
     checkpoint::load_weights(dir, &varmap)?;
     // Predict on detached weights: over the variables every forward would keep its graph alive.
     let model = crate::model::inference_model(&varmap, &cfg, device).map_err(|e| CheckpointError::File {
         dir: dir.to_path_buf(),
         file: checkpoint::CONFIG_FILE,
-        reason: format!("the model does not build: {e}"),
+        reason: format!("the model does not build: {}", checkpoint::one_line(&e)),
     })?;
     let meta = checkpoint::read_meta(dir)?;
     Ok(LoadedModel { cfg, varmap, model, meta })
