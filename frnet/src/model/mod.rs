@@ -15,6 +15,7 @@ mod fusion;
 mod fusion_head;
 pub mod init;
 mod layers;
+pub mod memory;
 mod point_head;
 
 #[cfg(test)]
