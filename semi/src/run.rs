@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use frnet::config_error::ConfigError;
 use frnet::data::Split;
 use frnet::model::{Frnet, ModelConfig};
+use frnet::train::memory_check::{self, StepMemory};
 use frnet::train::{Observer, RunOutcome, ScanSet, SupervisedStep, TrainError, TrainLoop, TrainStep};
 
 use crate::mean_teacher::MeanTeacherStep;
@@ -124,9 +125,37 @@ impl SemiRun {
         self.steps.eval_models()[0].1
     }
 
+    /// The step's estimated peak of `cfg` (resolved) without building the run, for a dry run:
+    /// the training split's largest scan when the data is there, else the dataset's default.
+    pub fn planned_memory(cfg: &SemiRunConfig, model_cfg: &ModelConfig) -> Result<StepMemory, SemiError> {
+        let kind = cfg.kind()?;
+        let data = cfg.dataset.data_config()?;
+        let largest = match ScanSet::open(&data, Split::Train) {
+            Ok(set) if !set.is_empty() => memory_check::largest_scan(&[&set]),
+            _ => memory_check::default_scan_points(kind),
+        };
+        let points = memory_check::step_points(largest, cfg.dataset.budget());
+        let b = cfg.train.batch_size;
+        Ok(match cfg.semi.as_ref().filter(|s| s.mixer != MixerKind::None) {
+            Some(semi) => {
+                let mut need = StepMemory::of(model_cfg, b + 3 * b * semi.unlabeled_ratio, points);
+                need.estimate = need.estimate.with_teacher();
+                need
+            }
+            None => StepMemory::of(model_cfg, b, points),
+        })
+    }
+
+    /// Refuses the run when its step's estimated peak exceeds the memory limit
+    /// ([`TrainLoop::check_memory`]); [`Self::run`] checks first, before any burn-in.
+    pub fn check_memory(&self) -> Result<(), SemiError> {
+        Ok(self.train_loop.check_memory(self.steps.as_ref())?)
+    }
+
     /// Writes the split lists (unless they were read), takes the burn-in (from the cache or
     /// trained now) when the run starts before its end, and trains to the configured end.
     pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunOutcome, SemiError> {
+        self.check_memory()?;
         if !self.split_read {
             self.split.write(&self.split_dir, &self.train)?;
         }

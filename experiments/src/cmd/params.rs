@@ -9,8 +9,10 @@ use clap::ValueEnum;
 use frnet::bench::build_model;
 use frnet::data::DatasetKind;
 use frnet::model::flops::forward_macs;
+use frnet::model::memory::{gib, train_step_peak_bytes, MemoryEstimate};
 use frnet::model::ModelConfig;
 use frnet::params::count_parameters;
+use frnet::train::memory_check::StepMemory;
 use serde_json::json;
 
 /// The benchmark a preset is built for: its grid, FOV and class count.
@@ -44,6 +46,9 @@ pub struct Args {
     /// Points per scan for the point-wise part of the compute.
     #[arg(long, default_value_t = 120_000)]
     points: usize,
+    /// Scans per training step, for the train-step memory estimate.
+    #[arg(long, default_value_t = 1)]
+    batch: usize,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -63,6 +68,7 @@ pub fn run(args: Args) -> Result<()> {
         build_model(&cfg, 0, &Device::Cpu).with_context(|| format!("building {}", args.model))?;
     let params = count_parameters(&varmap);
     let macs = forward_macs(&cfg, args.points);
+    let memory = train_step_peak_bytes(&cfg, args.batch.max(1), args.points);
     let gmac = |block: &str| macs.block(block) as f64 / 1e9;
     if args.json {
         let blocks: BTreeMap<&str, usize> = params.blocks.iter().map(|(b, n)| (b.as_str(), *n)).collect();
@@ -82,6 +88,8 @@ pub fn run(args: Args) -> Result<()> {
             "forward_gmac_points": macs.points as f64 / 1e9,
             "mac_per_point": macs.per_point,
             "blocks_gmac": blocks_gmac,
+            "train_step_memory": memory,
+            "train_step_peak_gib": memory.total_gib(),
         });
         println!("{v}");
         return Ok(());
@@ -107,7 +115,35 @@ pub fn run(args: Args) -> Result<()> {
         macs.points as f64 / 1e9,
         thousands(macs.per_point)
     );
+    println!("train step, {} scan(s): {} (frnet::model::memory)", args.batch.max(1), memory_parts(&memory));
     Ok(())
+}
+
+/// `about 8.7 GiB: weights, gradients and AdamW 0.15, activations 2D 1.26 + points 3.77, …`.
+pub fn memory_parts(e: &MemoryEstimate) -> String {
+    let weights = e.params_bytes + e.grads_bytes + e.optimizer_bytes;
+    format!(
+        "about {:.1} GiB: weights, gradients and AdamW {:.2}, activations 2D {:.2} + points {:.2}, \
+         backward {:.2}, batch data {:.2}, process {:.2}",
+        e.total_gib(),
+        gib(weights),
+        gib(e.activations_2d_bytes),
+        gib(e.activations_points_bytes),
+        gib(e.backward_bytes),
+        gib(e.data_bytes),
+        gib(e.base_bytes)
+    )
+}
+
+/// The `[resolved.memory]` section of `train --dry-run`: the step the memory check weighs.
+pub fn memory_section(need: &StepMemory) -> String {
+    format!(
+        "[resolved.memory]\n# a training step: {}\nscans = {}\npoints_per_scan = {}\ntrain_step_peak_gib = {:.2}\n",
+        memory_parts(&need.estimate),
+        need.scans,
+        need.points,
+        need.estimate.total_gib()
+    )
 }
 
 /// `10029572` → `10,029,572`.

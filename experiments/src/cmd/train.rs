@@ -73,11 +73,14 @@ pub fn run(args: Args, quiet: bool) -> Result<()> {
         println!("{}", toml::to_string_pretty(&cfg)?);
         println!("[resolved.model]\n{}", toml::to_string_pretty(&model)?);
         println!("[resolved.pipeline]\n{}", toml::to_string_pretty(pipeline.config())?);
+        let need = SemiRun::planned_memory(&cfg, &model).map_err(|e| anyhow!("{origin}: {e}"))?;
+        println!("{}", crate::cmd::params::memory_section(&need));
         return Ok(());
     }
     generate_synthetic([&cfg], quiet).map_err(|e| anyhow!("{origin}: {e}"))?;
     let out = cfg.output.clone();
     let mut run = SemiRun::new(cfg).map_err(|e| anyhow!("{origin}: {e}"))?;
+    run.check_memory().map_err(|e| anyhow!("{origin}: {e}"))?;
     if let Some(dir) = args.resume {
         let dir = if dir.as_os_str().is_empty() { out.join("checkpoints").join("last") } else { dir };
         run.resume(&dir).map_err(|e| anyhow!("resuming: {e}"))?;

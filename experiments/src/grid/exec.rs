@@ -111,13 +111,18 @@ pub fn generate_synthetic<'a>(
 }
 
 /// Whether two run files train the same run wherever it lives: equal but for `output` and
-/// `semi.burn_in_cache`, which move with a results folder copied to another place or machine.
+/// `semi.burn_in_cache`, which move with a results folder copied to another place or machine,
+/// and the memory check's `loop.memory_limit_gib` / `loop.memory_check`, a machine's setting.
 pub fn same_run(saved: &str, now: &str) -> bool {
     let placeless = |text: &str| {
         let mut t: toml::Table = text.parse().ok()?;
         t.remove("output");
         if let Some(semi) = t.get_mut("semi").and_then(|v| v.as_table_mut()) {
             semi.remove("burn_in_cache");
+        }
+        if let Some(lp) = t.get_mut("loop").and_then(|v| v.as_table_mut()) {
+            lp.remove("memory_limit_gib");
+            lp.remove("memory_check");
         }
         Some(t)
     };

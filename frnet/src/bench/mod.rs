@@ -127,8 +127,12 @@ impl GemmShape {
     }
 }
 
-/// Times candle's f32 `matmul` at `shape`: one warm-up product, then `runs` timed ones.
+/// Times candle's f32 `matmul` at `shape`: one warm-up product, then `runs` timed ones; nothing
+/// at all for 0 runs (its 170 MB of operands would otherwise set a small model's peak memory).
 pub fn time_gemm(shape: GemmShape, runs: usize, device: &Device) -> Result<Vec<Duration>> {
+    if runs == 0 {
+        return Ok(Vec::new());
+    }
     let a = Tensor::randn(0f32, 1.0, (shape.m, shape.k), device)?;
     let b = Tensor::randn(0f32, 1.0, (shape.k, shape.n), device)?;
     a.matmul(&b)?;

@@ -151,6 +151,17 @@ pub struct LoopConfig {
     pub grad_clip: Option<f64>,
     /// Log a step event every this many steps.
     pub log_every: u64,
+    /// The memory a step may use, in GiB, instead of what the machine has available
+    /// ([`super::memory_check`]): a run whose estimated step needs more is refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_limit_gib: Option<f64>,
+    /// Check the step's estimated memory before the run starts (false: train regardless).
+    #[serde(skip_serializing_if = "is_true")]
+    pub memory_check: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 impl Default for LoopConfig {
@@ -164,6 +175,8 @@ impl Default for LoopConfig {
             keep_every: 0,
             grad_clip: None,
             log_every: 10,
+            memory_limit_gib: None,
+            memory_check: true,
         }
     }
 }
@@ -350,6 +363,14 @@ impl<S> TrainConfig<S> {
         }
         if self.train.batch_size == 0 {
             return Err(ConfigError::key("loop.batch_size", "must be at least 1"));
+        }
+        if let Some(g) = self.train.memory_limit_gib {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(ConfigError::key(
+                    "loop.memory_limit_gib",
+                    format!("{g} is not a positive size in GiB"),
+                ));
+            }
         }
         if let Some(c) = self.train.grad_clip {
             if c.is_nan() || c <= 0.0 {

@@ -7,6 +7,7 @@ mod corrupt_aug;
 mod data;
 mod dataset_spec;
 mod events;
+pub mod memory_check;
 mod objective;
 pub mod plans;
 pub mod policy;

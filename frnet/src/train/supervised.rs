@@ -9,6 +9,7 @@ use mixing::Pipeline;
 
 use super::data::{labeled_scans, train_pipeline, ScanSet};
 use super::events::RunInfo;
+use super::memory_check::{self, StepMemory};
 use super::plans::{replay_pipeline, StepPlans};
 use super::train_loop::{optimise, Optimised, RunOutcome, StepStats, TrainLoop, TrainStep};
 use super::{frnet_loss, Budget, LoopConfig, LossConfig, LossParts, Observer, TrainConfig};
@@ -39,6 +40,9 @@ pub enum TrainError {
     NonFinite { step: u64, value: f64, parts: String },
     #[error("{path}: {cause}")]
     Io { path: PathBuf, cause: std::io::Error },
+    /// The step's estimated memory exceeds the limit ([`super::memory_check`]).
+    #[error("{0}")]
+    Memory(String),
 }
 
 fn model_err(what: &'static str) -> impl Fn(candle_core::Error) -> TrainError {
@@ -147,6 +151,11 @@ impl TrainStep for SupervisedStep {
 
     fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
         vec![("labeled", replay_pipeline(&self.pipeline, self.budget))]
+    }
+
+    fn step_memory(&self) -> StepMemory {
+        let points = memory_check::step_points(memory_check::largest_scan(&[&self.train]), self.budget);
+        StepMemory::of(&self.model_cfg, self.lp.batch_size, points)
     }
 
     fn eval_models(&self) -> Vec<(&'static str, &Frnet)> {

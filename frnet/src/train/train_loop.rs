@@ -10,6 +10,7 @@ use mixing::RangeInterp;
 use serde::Serialize;
 
 use super::events::{EvalScores, EventLog, RunInfo, SemiParts};
+use super::memory_check::{self, StepMemory};
 use super::plans::{write_replay_pipelines, StepPlans};
 use super::{
     policy, test_interp_for, Event, LoopConfig, LossParts, Observer, ScanSet, TrainConfig, TrainError,
@@ -42,6 +43,8 @@ pub trait TrainStep {
     fn replay_pipelines(&self) -> Vec<(&'static str, mixing::PipelineConfig)> {
         Vec::new()
     }
+    /// The estimated peak of one step for the largest scans it can draw ([`memory_check`]).
+    fn step_memory(&self) -> StepMemory;
 }
 
 /// The numbers of one step.
@@ -120,6 +123,8 @@ pub struct TrainLoop {
     /// The resolved run file, written as `config.toml`.
     config_text: String,
     model_cfg: ModelConfig,
+    /// `model.preset` (with `+ overrides` when the file has some), for messages.
+    model_name: String,
     kind: DatasetKind,
     val: Option<ScanSet>,
     eval: crate::train::EvalConfig,
@@ -154,6 +159,11 @@ impl TrainLoop {
             output: cfg.output.clone(),
             config_text,
             model_cfg: model_cfg.clone(),
+            model_name: if cfg.model.overrides.is_empty() {
+                cfg.model.preset.clone()
+            } else {
+                format!("{} + overrides", cfg.model.preset)
+            },
             kind,
             val,
             eval: cfg.eval,
@@ -222,6 +232,20 @@ impl TrainLoop {
         self.end = end.min(self.cfg.steps);
     }
 
+    /// Refuses a run whose step's estimated peak exceeds the memory limit
+    /// ([`memory_check::limit`]), before anything is written or trained.
+    pub fn check_memory(&self, steps: &dyn TrainStep) -> Result<(), TrainError> {
+        let env = std::env::var(memory_check::LIMIT_ENV).ok();
+        let Some(limit) = memory_check::limit(&self.cfg, env.as_deref()).map_err(TrainError::Memory)? else {
+            return Ok(());
+        };
+        let need = steps.step_memory();
+        match memory_check::refusal(&need, &limit, &self.model_name, &self.model_cfg) {
+            Some(msg) => Err(TrainError::Memory(msg)),
+            None => Ok(()),
+        }
+    }
+
     fn emit(&mut self, obs: &mut dyn Observer, event: Event) -> Result<(), TrainError> {
         if let Some(log) = &mut self.log {
             log.write(&event)?;
@@ -255,6 +279,7 @@ impl TrainLoop {
         obs: &mut dyn Observer,
     ) -> Result<RunOutcome, TrainError> {
         let start = Instant::now();
+        self.check_memory(steps)?;
         self.start(steps, obs)?;
         let total = self.end;
         while self.step < total {

@@ -30,6 +30,7 @@ use candle_nn::VarMap;
 use frnet::checkpoint::{self, CheckpointMeta, STUDENT_FILE};
 use frnet::model::{build_model, inference_model, Frnet, ModelConfig};
 use frnet::optim::AdamW;
+use frnet::train::memory_check::{self, StepMemory};
 use frnet::train::{train_pipeline, RunInfo, ScanSet, StepStats, TrainError, TrainStep};
 use mixing::{Pipeline, PipelineConfig};
 
@@ -187,6 +188,18 @@ impl TrainStep for MeanTeacherStep {
             ("labeled", frnet::train::plans::replay_pipeline(&self.pipeline, self.budget)),
             ("unlabeled", frnet::train::plans::replay_pipeline(&self.view, self.budget)),
         ]
+    }
+
+    /// The student's graphs over the labeled batch, the mixed pairs (two scans per unlabeled
+    /// scan) and the unlabeled batch are alive together at the backward; the teacher's weights
+    /// ride along (its forwards keep no graph).
+    fn step_memory(&self) -> StepMemory {
+        let largest = memory_check::largest_scan(&[&self.labeled, &self.unlabeled]);
+        let points = memory_check::step_points(largest, self.budget);
+        let unlabeled = self.lp.batch_size * self.semi.unlabeled_ratio;
+        let mut need = StepMemory::of(&self.model_cfg, self.lp.batch_size + 3 * unlabeled, points);
+        need.estimate = need.estimate.with_teacher();
+        need
     }
 
     /// The burn-in's student and optimiser continue; the teacher starts as a full copy of it.
