@@ -138,7 +138,7 @@ impl SemiRun {
         let b = cfg.train.batch_size;
         Ok(match cfg.semi.as_ref().filter(|s| s.mixer != MixerKind::None) {
             Some(semi) => {
-                let mut need = StepMemory::of(model_cfg, b + 3 * b * semi.unlabeled_ratio, points);
+                let mut need = StepMemory::holding(model_cfg, b, b + 3 * b * semi.unlabeled_ratio, points);
                 need.estimate = need.estimate.with_teacher();
                 need
             }

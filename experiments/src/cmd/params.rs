@@ -138,8 +138,9 @@ pub fn memory_parts(e: &MemoryEstimate) -> String {
 /// The `[resolved.memory]` section of `train --dry-run`: the step the memory check weighs.
 pub fn memory_section(need: &StepMemory) -> String {
     format!(
-        "[resolved.memory]\n# a training step: {}\nscans = {}\npoints_per_scan = {}\ntrain_step_peak_gib = {:.2}\n",
+        "[resolved.memory]\n# a training step: {}\nbatch = {}\nscans = {}\npoints_per_scan = {}\ntrain_step_peak_gib = {:.2}\n",
         memory_parts(&need.estimate),
+        need.batch,
         need.scans,
         need.points,
         need.estimate.total_gib()

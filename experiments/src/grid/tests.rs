@@ -655,6 +655,8 @@ fn a_run_moved_with_its_folder_is_the_same_run() {
     assert!(same_run(a, a) && same_run(a, moved));
     assert!(!same_run(a, &moved.replace("steps = 3", "steps = 4")), "a training key differs");
     assert!(!same_run(a, ""), "an empty or unreadable config.toml is another run");
+    let limited = moved.replace("steps = 3", "steps = 3\nmemory_limit_gib = 20.0\nmemory_check = false");
+    assert!(same_run(a, &limited), "the memory check is the machine's setting, not the run's");
 }
 
 #[test]

@@ -62,16 +62,24 @@ pub fn step_points(largest: usize, budget: Budget) -> usize {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepMemory {
     pub estimate: MemoryEstimate,
-    /// Scans whose training graphs the step holds at once.
+    /// `loop.batch_size`.
+    pub batch: usize,
+    /// Scans whose training graphs the step holds at once (the batch, or a mean teacher's
+    /// labeled, mixed and unlabeled scans).
     pub scans: usize,
     /// Points per scan.
     pub points: usize,
 }
 
 impl StepMemory {
-    /// `scans` scans of `points` points on `cfg`.
-    pub fn of(cfg: &ModelConfig, scans: usize, points: usize) -> Self {
-        Self { estimate: train_step_peak_bytes(cfg, scans, points), scans, points }
+    /// A batch of `batch` scans of `points` points on `cfg`.
+    pub fn of(cfg: &ModelConfig, batch: usize, points: usize) -> Self {
+        Self::holding(cfg, batch, batch, points)
+    }
+
+    /// A step of `batch` whose graphs hold `scans` scans at once.
+    pub fn holding(cfg: &ModelConfig, batch: usize, scans: usize, points: usize) -> Self {
+        Self { estimate: train_step_peak_bytes(cfg, scans, points), batch, scans, points }
     }
 }
 
@@ -153,14 +161,15 @@ fn cgroup_left() -> Option<u64> {
 /// The one-line refusal when `need` exceeds `limit`; `model` names the run's model.
 pub fn refusal(need: &StepMemory, limit: &Limit, model: &str, cfg: &ModelConfig) -> Option<String> {
     (need.estimate.total_bytes > limit.bytes()).then(|| {
+        let scans = if need.scans == need.batch { String::new() } else { format!(" ({} scans)", need.scans) };
         format!(
-            "a training step needs about {:.1} GiB (model {model}, {}x{} grid, batch {}, {} points; \
+            "a training step needs about {:.1} GiB (model {model}, {}x{} grid, batch {}{scans}, {} points; \
              estimate from frnet::model::memory), but {}; lower dataset.max_points or loop.batch_size, \
              or set loop.memory_limit_gib",
             need.estimate.total_gib(),
             cfg.grid.height,
             cfg.grid.width,
-            need.scans,
+            need.batch,
             need.points,
             limit.describe()
         )
@@ -211,5 +220,8 @@ mod tests {
             assert!(msg.contains(part), "{msg}");
         }
         assert_eq!(refusal(&need, &Limit::Config(1000.0), "frnet-tiny", &cfg), None);
+        let teacher = StepMemory::holding(&cfg, 1, 4, 2600);
+        let msg = refusal(&teacher, &small, "frnet-tiny", &cfg).unwrap();
+        assert!(msg.contains("batch 1 (4 scans), 2600 points"), "{msg}");
     }
 }

@@ -197,7 +197,8 @@ impl TrainStep for MeanTeacherStep {
         let largest = memory_check::largest_scan(&[&self.labeled, &self.unlabeled]);
         let points = memory_check::step_points(largest, self.budget);
         let unlabeled = self.lp.batch_size * self.semi.unlabeled_ratio;
-        let mut need = StepMemory::of(&self.model_cfg, self.lp.batch_size + 3 * unlabeled, points);
+        let (b, scans) = (self.lp.batch_size, self.lp.batch_size + 3 * unlabeled);
+        let mut need = StepMemory::holding(&self.model_cfg, b, scans, points);
         need.estimate = need.estimate.with_teacher();
         need
     }
