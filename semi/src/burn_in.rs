@@ -82,20 +82,23 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
             frnet::data::io::atomic_write(&id_path, identity.as_bytes()).map_err(|e| file(&id_path, &e))?;
         }
     }
-    let done = |dir: &Path| dir.join(META_FILE).is_file() && read_meta(dir).is_ok_and(|m| m.step >= steps);
+    // `last` as a kill mid-save may have left it (its previous copy beside it): `locate`.
+    let found =
+        |last: &Path| frnet::checkpoint::locate(last).ok().flatten().filter(|d| d.join(META_FILE).is_file());
+    let done = |last: &Path| found(last).filter(|d| read_meta(d).is_ok_and(|m| m.step >= steps));
     // Several grid workers may reach one burn-in: one trains it, the others wait for it.
-    if done(&last) {
-        return Ok(last);
+    if let Some(done) = done(&last) {
+        return Ok(done);
     }
     let _claim = frnet::claim::claim_when_free(&dir, CLAIM_STALE, std::time::Duration::from_secs(2))
         .map_err(|e| file(&dir, &e))?;
-    if done(&last) {
-        return Ok(last);
+    if let Some(done) = done(&last) {
+        return Ok(done);
     }
     let mut sr = SemiRun::new(run)?;
     sr.train_loop.stop_at(steps);
-    if last.join(META_FILE).is_file() {
-        sr.resume(&last)?;
+    if let Some(started) = found(&last) {
+        sr.resume(&started)?;
     }
     sr.run(obs)?;
     Ok(last)

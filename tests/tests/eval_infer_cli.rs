@@ -302,6 +302,18 @@ fn bad_inputs_are_one_error_line_and_exit_2() {
     let line = run_fails(&["infer", "--checkpoint", s(&corrupt), "--input", s(&input), "--out", s(&label)]);
     assert!(line.contains("config.json") && line.contains("cannot parse"), "{line}");
 
+    // A checkpoint cut short (a full disk, a copy interrupted): its SHA256SUMS names the file.
+    let truncated = tmp.path().join("truncated");
+    fs::create_dir_all(&truncated).unwrap();
+    for f in fs::read_dir(&fx.frnet).unwrap() {
+        let f = f.unwrap();
+        fs::copy(f.path(), truncated.join(f.file_name())).unwrap();
+    }
+    let model = fs::OpenOptions::new().write(true).open(truncated.join("model.safetensors")).unwrap();
+    model.set_len(model.metadata().unwrap().len() / 2).unwrap();
+    let line = run_fails(&["eval", "--checkpoint", s(&truncated), "--data", root, "--sequences", "00"]);
+    assert!(line.contains("model.safetensors") && line.contains("does not match its SHA-256"), "{line}");
+
     let nowhere = tmp.path().join("nowhere.bin");
     let line = run_fails(&["infer", "--checkpoint", ckpt, "--input", s(&nowhere), "--out", s(&label)]);
     assert!(line.contains("nowhere.bin") && line.contains("no such file or folder"), "{line}");

@@ -124,13 +124,15 @@ pub fn same_run(saved: &str, now: &str) -> bool {
     saved == now || matches!((placeless(saved), placeless(now)), (Some(a), Some(b)) if a == b)
 }
 
-/// Resumes `run` from `dir/checkpoints/last` when a checkpoint is there; a run folder written
+/// Resumes `run` from `dir/checkpoints/last` when a checkpoint is there (or, after a kill
+/// mid-save, its previous copy beside it: [`frnet::checkpoint::locate`]); a run folder written
 /// by another configuration is an error, not overwritten. Returns the step resumed at.
 pub fn resume_if_started(run: &mut SemiRun, dir: &Path) -> Result<Option<u64>, String> {
     let last = dir.join("checkpoints").join("last");
-    if !last.join(frnet::checkpoint::META_FILE).is_file() {
-        return Ok(None);
-    }
+    let last = match frnet::checkpoint::locate(&last).map_err(|e| e.to_string())? {
+        Some(last) if last.join(frnet::checkpoint::META_FILE).is_file() => last,
+        _ => return Ok(None),
+    };
     let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
     if !same_run(&saved, run.train_loop.config_text()) {
         return Err(format!(
