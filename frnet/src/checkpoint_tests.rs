@@ -530,6 +530,7 @@ fn a_kill_between_the_renames_is_restored_from_the_old_copy() {
     assert_eq!(left, ["last"]);
 }
 
+#[cfg(unix)]
 #[test]
 fn an_old_copy_of_a_running_writer_is_read_in_place() {
     let tmp = tempfile::tempdir().unwrap();
