@@ -17,7 +17,7 @@
 //! `SHA256SUMS` is in `sha256sum`'s own format (`<64 hex>  <file>` a line), so
 //! `cd <dir> && sha256sum -c SHA256SUMS` checks a checkpoint by hand. Every read here checks
 //! the bytes it parses against it first, and the directory against its list (no listed file
-//! missing, no file unlisted), so a truncated or altered checkpoint is an error naming the file,
+//! missing, no checkpoint file unlisted; other files, such as a user's notes, are left alone), so a truncated or altered checkpoint is an error naming the file,
 //! not a model with wrong weights. Checkpoints written before SHA256SUMS existed have none and
 //! load unchecked, as they always did.
 //!
@@ -463,7 +463,7 @@ fn parse_sums(text: &str) -> Result<Vec<(String, String)>, String> {
 }
 
 /// SHA256SUMS of the checkpoint in `dir`, checked against the directory: every listed file there,
-/// every file there listed. `None` for a checkpoint saved before SHA256SUMS existed.
+/// every checkpoint file there (model, config, optimizer, state, student) listed. `None` for a checkpoint saved before SHA256SUMS existed.
 fn checked_sums(dir: &Path) -> Result<Option<Vec<(String, String)>>, CheckpointError> {
     let bytes = match fs::read(dir.join(SUMS_FILE)) {
         Ok(bytes) => bytes,
@@ -478,7 +478,9 @@ fn checked_sums(dir: &Path) -> Result<Option<Vec<(String, String)>>, CheckpointE
     let mut unlisted = Vec::new();
     for entry in fs::read_dir(dir).map_err(|e| dir_err(dir, "listing", e))? {
         let name = entry.map_err(|e| dir_err(dir, "listing", e))?.file_name().to_string_lossy().into_owned();
-        if name != SUMS_FILE && !sums.iter().any(|(file, _)| *file == name) {
+        // Only the checkpoint's own file names: a user's notes beside them do not stop a load.
+        let own = [MODEL_FILE, CONFIG_FILE, OPTIMIZER_FILE, META_FILE, STUDENT_FILE].contains(&name.as_str());
+        if own && !sums.iter().any(|(file, _)| *file == name) {
             unlisted.push(name);
         }
     }

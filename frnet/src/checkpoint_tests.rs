@@ -440,6 +440,8 @@ fn damaged_checkpoints_are_one_line_errors_naming_the_file() {
     // A file the save did not write (here: weights the loaders would take) is not trusted.
     let (dir, e) = case("unlisted", &|d| {
         fs::copy(d.join(MODEL_FILE), d.join(STUDENT_FILE)).unwrap();
+        // A file of the user's own is no part of the checkpoint and no error.
+        fs::write(d.join("notes.txt"), "lr 0.01 looked best").unwrap();
     });
     assert_eq!(
         e,
