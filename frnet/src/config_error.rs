@@ -18,8 +18,15 @@ pub enum ConfigError {
 }
 
 impl ConfigError {
+    /// A key's error; control characters of a value the reason quotes are escaped, so the
+    /// message stays on one line (a TOML string may hold a newline; found by fuzzing).
     pub fn key(key: impl Into<String>, reason: impl std::fmt::Display) -> Self {
-        Self::Key { key: key.into(), reason: reason.to_string() }
+        Self::Key { key: printable(&key.into()), reason: printable(&reason.to_string()) }
+    }
+
+    /// toml's message (already on one line but for what it quotes of the file).
+    pub fn toml(message: &str) -> Self {
+        Self::Toml(printable(message))
     }
 
     /// The same error inside `origin` (a file name).
@@ -37,6 +44,16 @@ impl ConfigError {
     }
 }
 
+/// `text` with its control characters escaped (`\n` for a newline), so it prints on one line.
+pub fn printable(text: &str) -> String {
+    if !text.chars().any(char::is_control) {
+        return text.to_string();
+    }
+    text.chars()
+        .map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,5 +65,9 @@ mod tests {
         assert_eq!(e.key_name(), Some("loop.steps"));
         assert!(std::error::Error::source(&e).is_none(), "the message holds the inner error once");
         assert_eq!(ConfigError::Toml("line 3: bad".into()).key_name(), None);
+        // A quoted value with a newline stays on one line.
+        let e = ConfigError::key("dataset.synthetic", "unknown profile 'a\nb'");
+        assert_eq!(e.to_string(), "dataset.synthetic: unknown profile 'a\\nb'");
+        assert_eq!(ConfigError::toml("unknown variant `x\ry`").to_string(), "unknown variant `x\\ry`");
     }
 }

@@ -18,6 +18,9 @@ fn corpus_root() -> PathBuf {
 
 #[test]
 fn every_committed_fuzz_input_runs_clean() {
+    // As under cargo fuzz: candle then appends backtraces to its errors, which must not reach a
+    // message (regress-build-error-backtrace). Set before the first capture reads it.
+    std::env::set_var("RUST_BACKTRACE", "1");
     let mut total = 0;
     for target in TARGETS {
         let dir = corpus_root().join(target);

@@ -307,7 +307,7 @@ pub fn toml_error(origin: &str, src: &str, e: &toml::de::Error) -> ConfigError {
         }
         None => e.message().trim().to_string(),
     };
-    ConfigError::Toml(message).within(origin)
+    ConfigError::toml(&message).within(origin)
 }
 
 impl<S: serde::de::DeserializeOwned> TrainConfig<S> {
