@@ -52,16 +52,24 @@ pub fn run(name: &str, data: &[u8]) {
     }
 }
 
-/// A folder of this process's own, made once (fuzzing runs one input at a time per process).
+/// A folder of this process's own, made once (fuzzing runs one input at a time per process):
+/// in /dev/shm where it can be made there (no disk writes per input), else the temp folder.
 fn scratch() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let base =
-            if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
-        let dir = base.join(format!("frnet-fuzz-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("creating the fuzz scratch folder");
-        dir
+        let made = |base: PathBuf| {
+            let d = tempfile::Builder::new().prefix("frnet-fuzz-").tempdir_in(base).ok()?;
+            Some(d.keep())
+        };
+        made(PathBuf::from("/dev/shm"))
+            .or_else(|| made(std::env::temp_dir()))
+            .expect("no writable temporary folder for the fuzz scratch files")
     })
+}
+
+/// Removes the scratch folder (the corpus test calls it when done; a fuzzer never ends).
+pub fn remove_scratch() {
+    let _ = std::fs::remove_dir_all(scratch());
 }
 
 /// Writes `bytes` to `rel` under the scratch folder, creating its folders.

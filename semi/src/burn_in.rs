@@ -85,7 +85,11 @@ pub fn ensure(cfg: &SemiRunConfig, labeled_list: &str, obs: &mut dyn Observer) -
     // `last` as a kill mid-save may have left it (its previous copy beside it): `locate`.
     let found =
         |last: &Path| frnet::checkpoint::locate(last).ok().flatten().filter(|d| d.join(META_FILE).is_file());
-    let done = |last: &Path| found(last).filter(|d| read_meta(d).is_ok_and(|m| m.step >= steps));
+    // Done only where `last` itself is (restored): an old copy read in place belongs to a live
+    // writer, which is about to remove it; wait for that writer's claim instead.
+    let done = |last: &Path| {
+        found(last).filter(|d| d.as_path() == last && read_meta(d).is_ok_and(|m| m.step >= steps))
+    };
     // Several grid workers may reach one burn-in: one trains it, the others wait for it.
     if let Some(done) = done(&last) {
         return Ok(done);

@@ -38,6 +38,7 @@ fn every_committed_fuzz_input_runs_clean() {
         }
         total += files.len();
     }
+    fuzz::remove_scratch();
     println!("{total} corpus inputs over {} targets ran clean", TARGETS.len());
 }
 

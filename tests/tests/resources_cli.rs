@@ -122,14 +122,16 @@ fn a_disk_that_fills_up_mid_grid_keeps_the_finished_cell() {
     let size_kib = used_kib + 64 + ckpt_bytes / 2048;
     std::fs::create_dir(dir.path().join("full")).unwrap();
     let script = format!(
-        "mount -t tmpfs -o size={size_kib}k tmpfs full && cp -a g/. full/ && \
+        "mount -t tmpfs -o size={size_kib}k tmpfs full && cp -a g/. full/ || exit 99; \
          {bin} run grid.toml --out full --quiet; rc=$?; mkdir after && cp -a full/. after/; exit $rc",
         bin = s(&experiments_bin())
     );
     let o = in_mount_ns(ns, dir.path(), &script);
     let (_, stderr) = text(&o);
     assert!(matches!(o.status.code(), Some(1 | 2)), "status {:?}: {stderr}", o.status);
-    assert!(stderr.contains("No space left on device"), "{stderr}");
+    assert_ne!(o.status.code(), Some(99), "the finished cell did not fit the tmpfs: {stderr}");
+    let failed = stderr.lines().find(|l| l.starts_with("failed: cell base seed 1: checkpoint"));
+    assert!(failed.is_some_and(|l| l.contains("No space left on device")), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     let after = dir.path().join("after");
     assert_eq!(std::fs::read(after.join("cells/base/seed-0/result.json")).unwrap(), result0);

@@ -121,6 +121,8 @@ pub fn limit(lp: &LoopConfig, env: Option<&str>) -> Result<Option<Limit>, String
     }
     match env.map(str::trim) {
         Some("off") => return Ok(None),
+        // Set but empty (`FRNET_MEMORY_LIMIT_GIB= cmd`): as if unset.
+        Some("") => {}
         Some(v) => {
             let g: f64 = v.parse().map_err(|_| format!("{LIMIT_ENV}={v}: not a number of GiB or `off`"))?;
             if !(g.is_finite() && g > 0.0) {
@@ -155,7 +157,11 @@ fn cgroup_left() -> Option<u64> {
     let dir = std::path::Path::new("/sys/fs/cgroup").join(path.trim_start_matches('/'));
     let read = |f: &str| std::fs::read_to_string(dir.join(f)).ok()?.trim().parse::<u64>().ok();
     let (max, current) = (read("memory.max")?, read("memory.current")?);
-    Some(max.saturating_sub(current))
+    // `memory.current` counts the page cache, which the kernel gives back under pressure (a
+    // build fills it to the limit): only the rest is in use.
+    let stat = std::fs::read_to_string(dir.join("memory.stat")).unwrap_or_default();
+    let file = stat.lines().find_map(|l| l.strip_prefix("file ")?.trim().parse::<u64>().ok()).unwrap_or(0);
+    Some(max.saturating_sub(current.saturating_sub(file)))
 }
 
 /// The one-line refusal when `need` exceeds `limit`; `model` names the run's model.
