@@ -27,7 +27,7 @@ for t in "${targets[@]}"; do
     secs=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
     how=ok
     if [ "$rc" -ne 0 ]; then
-        how=$(grep -m1 -E "ERROR: libFuzzer|==ERROR|panicked at|out-of-memory|timeout" "$log" | cut -c1-160)
+        how=$(grep -v "^ *Running" "$log" | grep -m1 -E "panicked at|ERROR: libFuzzer|==ERROR|out-of-memory|timeout" | cut -c1-160)
     fi
     printf '%s\t%s\t%s runs\t%s s\t%s\n' "$(date -u +%FT%TZ)" "$t" "${runs:-?}" "${secs:-?}" "$how" | tee -a campaign.log
 done
