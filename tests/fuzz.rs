@@ -388,6 +388,17 @@ fn checkpoint(data: &[u8]) {
     for (name, bytes) in names.iter().zip(&p) {
         put(&format!("ckpt/{name}"), bytes);
     }
+    // Half the inputs carry the SHA256SUMS a save writes, so the checked path is fuzzed too
+    // (its parser's bad lines have unit tests); the others load as checkpoints from before it.
+    if data.len() % 2 == 0 {
+        use sha2::Digest;
+        let mut sums = String::new();
+        for (name, bytes) in names.iter().zip(&p) {
+            let hex: String = sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect();
+            sums.push_str(&format!("{hex}  {name}\n"));
+        }
+        put("ckpt/SHA256SUMS", sums.as_bytes());
+    }
     let loaded = match frnet::eval::load_model(&dir, &Device::Cpu) {
         Ok(l) => l,
         Err(e) => return one_line(e),

@@ -166,5 +166,11 @@ fn write_seed_corpora() {
     let bytes: Vec<Vec<u8>> = files.iter().map(|f| fs::read(dir.join(f)).unwrap()).collect();
     let parts: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
     write("checkpoint", "seed-micro", &join(&parts));
+    // An odd length: loaded without SHA256SUMS, as a checkpoint from before it (e2e::fuzz).
+    let mut unchecked = join(&parts);
+    if unchecked.len() % 2 == 0 {
+        unchecked.push(b'\n');
+    }
+    write("checkpoint", "seed-micro-unchecked", &unchecked);
     write("checkpoint", "seed-micro-no-optimizer", &join(&[parts[0], parts[1], parts[2], b""]));
 }
