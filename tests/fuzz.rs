@@ -390,7 +390,7 @@ fn checkpoint(data: &[u8]) {
     }
     // Half the inputs carry the SHA256SUMS a save writes, so the checked path is fuzzed too
     // (its parser's bad lines have unit tests); the others load as checkpoints from before it.
-    if data.len() % 2 == 0 {
+    if data.len().is_multiple_of(2) {
         use sha2::Digest;
         let mut sums = String::new();
         for (name, bytes) in names.iter().zip(&p) {

@@ -168,7 +168,7 @@ fn write_seed_corpora() {
     write("checkpoint", "seed-micro", &join(&parts));
     // An odd length: loaded without SHA256SUMS, as a checkpoint from before it (e2e::fuzz).
     let mut unchecked = join(&parts);
-    if unchecked.len() % 2 == 0 {
+    if unchecked.len().is_multiple_of(2) {
         unchecked.push(b'\n');
     }
     write("checkpoint", "seed-micro-unchecked", &unchecked);
